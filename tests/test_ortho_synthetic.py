@@ -302,12 +302,31 @@ def test_default_grid(model, dem, grid):
 
 def test_config_validation():
     for kw in ({"resampling": "bicubic"}, {"max_error_px": -1}, {"dem_holes": "fill"}, {"tile_size": 100},
-               {"workers": 0}, {"compress": "jpeg"}, {"max_error_px": float("nan")}):
+               {"workers": 0}, {"compress": "jpeg"}, {"max_error_px": float("nan")}, {"work_size": 768},
+               {"tile_size": 512, "work_size": 256}):
         with pytest.raises(ConfigError):
             OrthoConfig(**kw)
     with pytest.raises(ConfigError, match="nodata"):
         from geoortho.ortho.config import output_nodata
         output_nodata("uint8", OrthoConfig(nodata=-1))
+
+
+def test_units_of_work_cover_the_grid_whatever_their_size(model, dem, grid):
+    # the default unit is about 1024 px, smaller for small grids so every worker gets several
+    cfg = OrthoConfig(tile_size=128, workers=2)
+    assert cfg.work_size_for((8000, 8000)) == 1024
+    assert cfg.work_size_for(grid.shape) * 2 <= max(grid.shape) or cfg.work_size_for(grid.shape) == 128
+    assert OrthoConfig(tile_size=512, workers=2).work_size_for((1000, 1000)) == 512
+    img = coordinate_image(model)
+    small = orthorectify_array(model, img, dem, grid, tile_size=64, work_size=64)
+    large = orthorectify_array(model, img, dem, grid, tile_size=64, work_size=256)
+    # (a pixel whose position lies within the bound of the image's edge may fall either side)
+    assert (small.valid != large.valid).sum() <= 2e-4 * small.valid.size, (small.valid != large.valid).sum()
+    assert large.report.tiles["lattice"] < small.report.tiles["lattice"]
+    # different units fit different lattices: the sampled positions agree within the bound
+    both = small.valid & large.valid
+    diff = np.hypot(*(small.data - large.data)[:, both])
+    assert diff.max() <= 0.01, diff.max()
 
 
 # -- files: GeoTIFF, COG, atomic writes, CLI ------------------------------------------------------------------------

@@ -53,12 +53,14 @@ class _Progress:
               help="Pixels without a DEM height: nodata and masked, or an error.")
 @click.option("--compress", type=click.Choice(["none", "deflate", "lzw", "zstd"]), default="none", show_default=True)
 @click.option("--no-overviews", is_flag=True, help="Do not build overviews (GeoTIFF only; a COG always has them).")
-@click.option("--tile-size", type=int, default=512, show_default=True, help="Output tile and block size (pixels).")
+@click.option("--tile-size", type=int, default=512, show_default=True, help="Output GeoTIFF block size (pixels).")
+@click.option("--work-size", type=int, default=None,
+              help="Side (pixels) of the unit of work of one thread, a multiple of --tile-size (default: about 1024).")
 @click.option("--workers", type=int, default=None, help="Threads (default: the number of CPUs).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress or summary on standard error.")
 @click.pass_obj
 def command(registry, image, out_path, terrain, crs, resolution_m, bounds, resampling, nodata, max_error_px, cog,
-            sensor, dem_holes, compress, no_overviews, tile_size, workers, quiet):
+            sensor, dem_holes, compress, no_overviews, tile_size, work_size, workers, quiet):
     """Orthorectify IMAGE onto a map grid.
 
     The sensor model comes from IMAGE (or a file a plugin recognizes, chosen with --sensor); heights come from
@@ -70,7 +72,7 @@ def command(registry, image, out_path, terrain, crs, resolution_m, bounds, resam
     if terrain is None:
         raise click.UsageError("give the terrain: --dem DEM (with --dem-vertical if needed) or --height H")
     config = OrthoConfig(resampling=resampling, max_error_px=max_error_px, nodata=nodata, dem_holes=dem_holes,
-                         tile_size=tile_size, workers=workers, cog=cog, overviews=not no_overviews,
+                         tile_size=tile_size, work_size=work_size, workers=workers, cog=cog, overviews=not no_overviews,
                          compress=None if compress == "none" else compress)
     run = orthorectify(image, out_path, dem=terrain, crs=crs, resolution_m=resolution_m,
                        bounds=tuple(bounds) if bounds else None, sensor=sensor, registry=registry,

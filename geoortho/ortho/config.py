@@ -15,6 +15,7 @@ from ..errors import ConfigError
 
 #: Resampling kernels and the half width (in source pixels) of their support.
 KERNELS = {"nearest": 0, "bilinear": 1, "cubic": 2, "lanczos": 4}
+WORK_PX = 1024  # default side of a unit of work, pixels
 DEM_HOLES = ("mask", "error")
 COMPRESS = (None, "deflate", "lzw", "zstd")
 DTYPES = ("uint8", "uint16", "int16", "float32")
@@ -39,7 +40,12 @@ class OrthoConfig:
         Output pixels without a DEM height are nodata and masked (``'mask'``), or raise
         :class:`geoortho.errors.DEMCoverageError` (``'error'``).
     tile_size : int
-        Output tile (and GeoTIFF block) size in pixels, a multiple of 16.
+        GeoTIFF block size in pixels, a multiple of 16 (default 512).
+    work_size : int, optional
+        Side in pixels of the unit of work one thread orthorectifies at a time, a multiple of ``tile_size``; default:
+        about 1024 px (fixed per-tile costs, the lattice fit above all, spread over a megapixel), smaller when the
+        grid would give fewer than four units per worker. Memory grows with its square (about 40 bytes per pixel
+        and unit in flight, two units per worker).
     workers : int, optional
         Threads over tiles; default: the number of CPUs.
     cog : bool
@@ -55,6 +61,7 @@ class OrthoConfig:
     nodata: float | None = None
     dem_holes: str = "mask"
     tile_size: int = 512
+    work_size: int | None = None
     workers: int | None = None
     cog: bool = False
     overviews: bool = True
@@ -79,6 +86,12 @@ class OrthoConfig:
         if ts < 16 or ts % 16:
             raise ConfigError(f"tile_size must be a positive multiple of 16, got {self.tile_size!r}", field="tile_size")
         object.__setattr__(self, "tile_size", ts)
+        if self.work_size is not None:
+            ws = int(self.work_size)
+            if ws < ts or ws % ts:
+                raise ConfigError(f"work_size must be a multiple of tile_size ({ts}), got {self.work_size!r}",
+                                  field="work_size")
+            object.__setattr__(self, "work_size", ws)
         if self.workers is not None and int(self.workers) < 1:
             raise ConfigError(f"workers must be >= 1, got {self.workers!r}", field="workers")
         if self.compress is not None:
@@ -95,6 +108,16 @@ class OrthoConfig:
     @property
     def n_workers(self) -> int:
         return int(self.workers) if self.workers is not None else max(1, os.cpu_count() or 1)
+
+    def work_size_for(self, shape) -> int:
+        """The side of the units of work for a grid of ``shape`` (rows, cols): :attr:`work_size` if set."""
+        if self.work_size is not None:
+            return self.work_size
+        ts = self.tile_size
+        m = max(1, WORK_PX // ts)
+        while m > 1 and (-(-shape[0] // (m * ts))) * (-(-shape[1] // (m * ts))) < 4 * self.n_workers:
+            m //= 2
+        return m * ts
 
     @property
     def kernel_radius(self) -> int:

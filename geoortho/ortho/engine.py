@@ -57,7 +57,7 @@ class ErrorReport:
         self.tiles[t.method] += 1
         self.model_points += t.model_points
         self.output_pixels += t.valid.size
-        self.valid_pixels += int(t.valid.sum())
+        self.valid_pixels += int(np.count_nonzero(t.valid))
         if t.error_px > self.max_error_px:
             self.max_error_px, self.at = t.error_px, t.error_at
 
@@ -215,7 +215,7 @@ def iter_tiles(model, reader, dem, grid, config: OrthoConfig, *, nodata=None, de
         nodata = output_nodata(reader.dtype, config, getattr(reader, "nodata", None))
     heights = height_sampler(dem, grid, model.ellipsoid, exact=config.exact)
     dem_name = dem_name or getattr(dem, "description", "DEM")
-    tiles = grid.tiles(config.tile_size)
+    tiles = grid.tiles(config.work_size_for(grid.shape))
     # parallelism is over tiles: BLAS thread pools (the lattice's small matrix products) would only fight the tile
     # threads for the cores, and busy-wait doing it
     with threadpool_limits(limits=1, user_api="blas"):

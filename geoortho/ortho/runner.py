@@ -130,7 +130,7 @@ def orthorectify(model_or_path, out_path, *, dem=None, height_m=None, dem_vertic
         ``progress(done_tiles, total_tiles)`` after every tile.
     config : OrthoConfig, optional
         Or its fields as keyword arguments: ``resampling``, ``max_error_px`` (0 = exact), ``nodata``,
-        ``dem_holes`` ('mask' or 'error'), ``tile_size``, ``workers``, ``cog``, ``overviews``, ``compress``.
+        ``dem_holes`` ('mask' or 'error'), ``tile_size``, ``work_size``, ``workers``, ``cog``, ``overviews``, ``compress``.
 
     Returns
     -------
@@ -171,7 +171,8 @@ def _write(out_path, out_dir, model, reader, dem, grid, config, nodata, report, 
     fd, tmp = tempfile.mkstemp(prefix=".geoortho-", suffix=".tif", dir=out_dir)
     os.close(fd)
     tmp_cog = tmp[:-4] + ".cog.tif"
-    total = -(-grid.height // ts) * -(-grid.width // ts)
+    ws = config.work_size_for(grid.shape)
+    total = -(-grid.height // ws) * -(-grid.width // ws)
     try:
         with rasterio.Env(GDAL_TIFF_INTERNAL_MASK=True, GDAL_CACHEMAX=256, CPL_LOG="OFF"):
             with rasterio.open(tmp, "w", **profile) as dst:
