@@ -1,0 +1,537 @@
+"""Segmented RPCs: one RPC per along-track segment of image rows, for cameras no single RPC can follow.
+
+A third-order RPC is smooth over the whole image; the attitude of a real line-scan camera is not (DigitalGlobe's
+WorldView-1 camera of ``rpc-files/rpc_WV3.xml`` carries few-hertz jitter, and no single RPC reproduces it better than
+0.1 px). Over a short run of rows the jitter is nearly a cubic in time again, so an RPC per segment of rows does
+reproduce the camera; DigitalGlobe ships long strips the same way, one RPB per tile.
+
+* :func:`fit_rpc_segments` fits the RPCs to any :class:`~geoortho.sensor.SensorModel` (pure: no files), doubling
+  the number of segments until every segment's RPC meets ``max_error_px`` at an independent check lattice.
+* :class:`SegmentedRPCModel` is a sensor model made of the segment RPCs. Ground to image projects with the segment
+  RPCs and keeps the projection that falls in its own segment's rows; image to ground uses the segment of the row.
+* :meth:`SegmentedRPCModel.to_index` / :meth:`SegmentedRPCModel.from_index` convert to and from the JSON index
+  document ``"format": "geoortho-segmented-rpc"`` (see ``docs/rpc.md``; files are read and written by the
+  ``geoortho_rpc`` plugin).
+
+Conventions: image coordinates are GDAL's (the centre of the first pixel is (0.5, 0.5)); segment row ranges are in
+those coordinates and every segment RPC is in full-image coordinates (its ``LINE_OFF`` counts from the image's
+first row, not the segment's). Ground is (lon, lat, h): degrees and metres above the WGS84 ellipsoid.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .body import WGS84
+from .errors import FitWarning, ModelFormatError, SensorModelError
+from .rpc import RPC, fit_rpc_to_points, in_domain, localize, monomials, project, project_derivatives
+from .sensor import Derivatives, SensorModel, Status
+
+#: The ``format`` value of a segmented-RPC index document.
+INDEX_FORMAT = "geoortho-segmented-rpc"
+INDEX_VERSION = 1
+
+_RPC_KEYS = ("LINE_OFF", "SAMP_OFF", "LAT_OFF", "LONG_OFF", "HEIGHT_OFF", "LINE_SCALE", "SAMP_SCALE", "LAT_SCALE",
+             "LONG_SCALE", "HEIGHT_SCALE")
+_COEF_KEYS = ("LINE_NUM_COEFF", "LINE_DEN_COEFF", "SAMP_NUM_COEFF", "SAMP_DEN_COEFF")
+
+
+@dataclass(frozen=True)
+class RPCSegment:
+    """One segment: its RPC (full-image coordinates), the rows it serves and the rows it was fitted over.
+
+    Attributes
+    ----------
+    rpc : geoortho.rpc.RPC
+    rows : (float, float)
+        ``[start, stop)`` GDAL rows the segment serves (the first segment also serves rows above the image, the last
+        those below it).
+    fit_rows : (float, float)
+        Rows of the fit and check lattices: ``rows`` grown by the overlap (within the image).
+    fit_rms_px, fit_max_px, check_rms_px, check_max_px : float
+        Residuals (pixels) at the fit lattice and at the independent check lattice; NaN when unknown.
+    """
+
+    rpc: RPC
+    rows: tuple[float, float]
+    fit_rows: tuple[float, float]
+    fit_rms_px: float = math.nan
+    fit_max_px: float = math.nan
+    check_rms_px: float = math.nan
+    check_max_px: float = math.nan
+
+
+@dataclass(frozen=True)
+class SegmentedFit:
+    """What :func:`fit_rpc_segments` returns: the segments, whether they meet the bound, and the model they make."""
+
+    segments: tuple[RPCSegment, ...]
+    width: int
+    height: int
+    height_range_m: tuple[float, float]
+    max_error_px: float
+    overlap_lines: float
+    #: Check maxima (pixels, worst segment) of every segment count tried, in order: ``{n_segments: max_px}``.
+    tried: dict = field(default_factory=dict)
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.segments)
+
+    @property
+    def check_max_px(self) -> float:
+        return max(s.check_max_px for s in self.segments)
+
+    @property
+    def check_rms_px(self) -> float:
+        return max(s.check_rms_px for s in self.segments)
+
+    @property
+    def met(self) -> bool:
+        """Every segment's RPC reproduces the model to ``max_error_px`` at its check lattice."""
+        return bool(self.check_max_px <= self.max_error_px)
+
+    def model(self, **options) -> "SegmentedRPCModel":
+        """The :class:`SegmentedRPCModel` of these segments (``options``: ``domain_margin``, ``source``)."""
+        return SegmentedRPCModel(self.segments, width=self.width, height=self.height,
+                                 height_range_m=self.height_range_m, max_error_px=self.max_error_px,
+                                 overlap_lines=self.overlap_lines, **options)
+
+
+# -- fitting -------------------------------------------------------------------------------------------------------
+
+def segment_rows(height: float, n: int) -> list[tuple[float, float]]:
+    """``n`` contiguous ``[start, stop)`` row ranges over ``0..height``, on whole rows (DigitalGlobe-tile style)."""
+    edges = [0.0] + [float(round(k * height / n)) for k in range(1, n)] + [float(height)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def _lattice(model, cols, rows, heights):
+    C, R, Hh = (a.ravel() for a in np.meshgrid(cols, rows, heights, indexing="ij"))
+    lon, lat = model.image_to_ground(C, R, Hh)
+    ok = np.isfinite(lon) & np.isfinite(lat)
+    return lon[ok], lat[ok], Hh[ok], C[ok], R[ok]
+
+
+def _residuals(rpc, lon, lat, h, col, row):
+    c, r = project(rpc, lon, lat, h)
+    e = np.hypot(c - col, r - row)
+    return float(np.sqrt(np.mean(e**2))), float(np.max(e))
+
+
+def fit_segment(model, rows, fit_rows, height_range_m, *, grid=(21, 21, 11), check_grid=(29, 37)) -> RPCSegment:
+    """Fit one segment's RPC over ``fit_rows`` and measure it at an independent check lattice.
+
+    The fit lattice has ``grid`` columns, rows and heights over the full width, ``fit_rows`` and the height range
+    (ends included). The check lattice has ``check_grid`` columns and rows (ends included, so the image edges and
+    the segment's edges are checked; the counts differ from the fit's, so almost every check point is new) at the
+    heights half-way between the fit heights plus the two ends of the range.
+    """
+    lo, hi = height_range_m
+    r0, r1 = fit_rows
+    h_fit = np.linspace(lo, hi, grid[2])
+    pts = _lattice(model, np.linspace(0.0, model.width, grid[0]), np.linspace(r0, r1, grid[1]), h_fit)
+    if pts[0].size < 40:
+        raise SensorModelError(f"only {pts[0].size} lattice points of rows {r0:g}..{r1:g} could be located; "
+                               "cannot fit an RPC", path=getattr(model, "source", None))
+    h_chk = np.concatenate([[lo], 0.5 * (h_fit[1:] + h_fit[:-1]), [hi]])
+    chk = _lattice(model, np.linspace(0.0, model.width, check_grid[0]), np.linspace(r0, r1, check_grid[1]), h_chk)
+    if chk[0].size == 0:
+        raise SensorModelError(f"no check point of rows {r0:g}..{r1:g} could be located",
+                               path=getattr(model, "source", None))
+    best = None
+    for rpc in _candidates(*pts):
+        check = _residuals(rpc, *chk)
+        if best is None or check[1] < best[1][1]:
+            best = (rpc, check)
+    rpc, check = best
+    fit = _residuals(rpc, *pts)
+    return RPCSegment(rpc, (float(rows[0]), float(rows[1])), (float(r0), float(r1)), *fit, *check)
+
+
+def _candidates(lon, lat, h, col, row):
+    """The rational fit of :func:`geoortho.rpc.fit_rpc_to_points`, and a cubic polynomial (denominators 1) on the
+    same normalization: when the camera is not quite a rational function of the ground (attitude jitter), the free
+    denominators can run away from the data (0.7 px at a corner of half the WorldView-1 image, where the polynomial
+    leaves 0.05 px), so the check lattice chooses."""
+    rat = fit_rpc_to_points(lon, lat, h, col, row)
+    yield rat
+    M = monomials(*rat.normalize(lon, lat, h))
+    one = np.zeros(20)
+    one[0] = 1.0
+    ts = (col - 0.5 - rat.samp_off) / rat.samp_scale
+    tl = (row - 0.5 - rat.line_off) / rat.line_scale
+    coef = np.linalg.lstsq(M, np.column_stack([ts, tl]), rcond=None)[0]
+    yield replace(rat, samp_num=coef[:, 0], line_num=coef[:, 1], samp_den=one, line_den=one)
+
+
+def fit_rpc_segments(model, max_error_px: float = 0.01, *, segments: int | None = None, height_range_m=None,
+                     overlap_lines: float = 32.0, max_segments: int = 64, min_lines: float = 64.0,
+                     grid=(21, 21, 11), check_grid=(29, 37)) -> SegmentedFit:
+    """Fit one RPC per along-track segment of image rows to any sensor model on WGS84.
+
+    Parameters
+    ----------
+    model : geoortho.sensor.SensorModel
+        The camera to reproduce (ground on WGS84: RPCs are defined there).
+    max_error_px : float
+        Bound on the largest check residual (pixels) of every segment.
+    segments : int, optional
+        Fit exactly this many segments. By default the count doubles from 1 (1, 2, 4, ...) until every segment
+        meets ``max_error_px``, up to ``max_segments`` or segments of ``min_lines`` rows.
+    height_range_m : (float, float), optional
+        Ellipsoidal heights (metres) to cover; defaults to ``model.height_range_m()``.
+    overlap_lines : float
+        Each segment is fitted and checked over its rows grown by this many rows on both sides (within the image),
+        so that a point near a boundary is well served by either neighbour.
+    max_segments, min_lines : int, float
+        Caps of the automatic doubling.
+    grid, check_grid : tuple
+        Fit lattice (columns, rows, heights) and check lattice (columns, rows) per segment; see :func:`fit_segment`.
+
+    Returns
+    -------
+    SegmentedFit
+        The segments with their residuals; ``.met`` says whether the bound holds, ``.model()`` gives the
+        :class:`SegmentedRPCModel`.
+
+    Warns
+    -----
+    FitWarning
+        When the bound is not met (by the fixed count, or by the largest count the caps allow).
+    """
+    ell = getattr(model, "ellipsoid", None)
+    if ell is not None and (ell.a_m, ell.b_m) != (WGS84.a_m, WGS84.b_m):
+        raise SensorModelError(f"RPCs are defined on WGS84; this model's ground is on {ell.name}",
+                               path=getattr(model, "source", None))
+    lo, hi = height_range_m if height_range_m is not None else model.height_range_m()
+    lo, hi = float(lo), float(hi)
+    if not hi > lo:
+        raise SensorModelError(f"height range must have min < max, got {(lo, hi)}")
+    if not max_error_px > 0:
+        raise SensorModelError(f"max_error_px must be positive, got {max_error_px!r}")
+    if not overlap_lines >= 0:
+        raise SensorModelError(f"overlap_lines must be >= 0, got {overlap_lines!r}")
+    height = float(model.height)
+    if segments is not None:
+        segments = int(segments)
+        if not 1 <= segments <= max(1, int(height)):
+            raise SensorModelError(f"segments must be between 1 and the image's {int(height)} rows, got {segments}")
+        counts = [segments]
+    else:
+        counts = [1]
+        while counts[-1] * 2 <= max_segments and height / (counts[-1] * 2) >= min_lines:
+            counts.append(counts[-1] * 2)
+    tried = {}
+    best = None
+    for n in counts:
+        segs = []
+        for rows in segment_rows(height, n):
+            fit_rows = (max(0.0, rows[0] - overlap_lines), min(height, rows[1] + overlap_lines))
+            seg = fit_segment(model, rows, fit_rows, (lo, hi), grid=grid, check_grid=check_grid)
+            segs.append(seg)
+            if segments is None and not seg.check_max_px <= max_error_px and n != counts[-1]:
+                break  # this count fails: go on to the next without fitting the rest
+        worst = max(s.check_max_px for s in segs)
+        tried[n] = worst
+        if len(segs) == n:
+            best = segs
+        if worst <= max_error_px:
+            break
+    result = SegmentedFit(tuple(best), int(model.width), int(model.height), (lo, hi), float(max_error_px),
+                          float(overlap_lines), tried)
+    if not result.met:
+        warnings.warn(f"{result.n_segments} segment RPCs reproduce the model only to {result.check_max_px:.3g} px "
+                      f"(max at the check points; bound {max_error_px:g} px)", FitWarning, stacklevel=2)
+    return result
+
+
+# -- the model -----------------------------------------------------------------------------------------------------
+
+class SegmentedRPCModel(SensorModel):
+    """A sensor model made of one RPC per along-track segment of rows.
+
+    Parameters
+    ----------
+    segments : sequence of RPCSegment
+        Contiguous row ranges in increasing order, from row 0 to ``height``.
+    width, height : int
+        Image size.
+    height_range_m : (float, float)
+        Ellipsoidal heights (metres) the RPCs were fitted over.
+    domain_margin : float
+        A point farther than ``1 + domain_margin`` normalized units from its segment RPC's offsets is outside the
+        domain (as for :class:`geoortho_rpc.RPCModel`).
+    max_error_px, overlap_lines : float, optional
+        The fit's bound and overlap, kept for :meth:`to_index` and ``describe()``.
+
+    Notes
+    -----
+    Ground to image starts from a locator (one RPC fitted to the segment RPCs over the whole image), projects with
+    the RPC of the segment holding the locator's row, and moves to the segment holding the projected row until the
+    projection lies in its own segment (at most a few steps). Near a boundary two adjacent RPCs both apply (each
+    was fitted across it by the overlap), so the answer is continuous there to within the fit's bound. Image to
+    ground localizes with the RPC of the segment holding the row. There are no adjustable parameters (the base
+    class defaults); :meth:`derivatives` gives the chosen RPC's analytic ground derivatives.
+    """
+
+    name = "rpc_segments"
+
+    def __init__(self, segments, *, width: int, height: int, height_range_m, domain_margin: float = 0.2,
+                 max_error_px: float | None = None, overlap_lines: float | None = None, source: str | None = None):
+        segs = tuple(segments)
+        if not segs:
+            raise SensorModelError("a segmented RPC model needs at least one segment", path=source, field="segments")
+        self.segments = segs
+        self.width = int(width)
+        self.height = int(height)
+        lo, hi = (float(v) for v in height_range_m)
+        if not hi > lo:
+            raise SensorModelError(f"height range must have min < max, got {(lo, hi)}", path=source,
+                                   field="height_range_m")
+        self._height_range = (lo, hi)
+        self.domain_margin = float(domain_margin)
+        self.max_error_px = None if max_error_px is None else float(max_error_px)
+        self.overlap_lines = None if overlap_lines is None else float(overlap_lines)
+        self.source = source
+        starts = np.array([s.rows[0] for s in segs], dtype=np.float64)
+        stops = np.array([s.rows[1] for s in segs], dtype=np.float64)
+        if not (np.all(stops > starts) and np.all(starts[1:] == stops[:-1])):
+            raise SensorModelError("segment rows must be contiguous increasing [start, stop) ranges", path=source,
+                                   field="segments")
+        self._starts = starts
+        self._locator_rpc = None
+
+    def height_range_m(self):
+        return self._height_range
+
+    @property
+    def rpcs(self) -> tuple[RPC, ...]:
+        return tuple(s.rpc for s in self.segments)
+
+    # -- segment choice ----------------------------------------------------------------------------------------------
+
+    def segment_of_row(self, row) -> np.ndarray:
+        """Index of the segment serving each GDAL row (rows above the image: 0; below it: the last)."""
+        k = np.searchsorted(self._starts, np.asarray(row, dtype=np.float64), side="right") - 1
+        return np.clip(k, 0, len(self.segments) - 1)
+
+    def _locator(self) -> RPC:
+        """One RPC over the whole image, fitted to the segment RPCs: only a first guess of each point's segment."""
+        if self._locator_rpc is None:
+            lo, hi = self._height_range
+            pts = [[] for _ in range(5)]
+            for s in self.segments:
+                C, R, Hh = (a.ravel() for a in np.meshgrid(np.linspace(0, self.width, 7),
+                                                           np.linspace(s.rows[0], s.rows[1], 4),
+                                                           np.linspace(lo, hi, 3), indexing="ij"))
+                lon, lat, st = localize(s.rpc, C, R, Hh, margin=self.domain_margin)
+                ok = st == Status.OK
+                for acc, v in zip(pts, (lon, lat, Hh, C, R)):
+                    acc.append(v[ok])
+            pts = [np.concatenate(v) for v in pts]
+            if pts[0].size < 40:
+                raise SensorModelError("cannot locate enough points of the segment RPCs to choose segments",
+                                       path=self.source)
+            self._locator_rpc = fit_rpc_to_points(*pts, order=3 if len(self.segments) > 2 else 2)
+        return self._locator_rpc
+
+    def _choose(self, lon, lat, h, max_steps: int = 4):
+        """Segment index and projection (col, row) of each ground point (see the class notes)."""
+        n_seg = len(self.segments)
+        n = lon.size
+        if n_seg == 1:
+            col, row = project(self.segments[0].rpc, lon, lat, h)
+            return np.zeros(n, dtype=np.intp), col, row
+        with np.errstate(all="ignore"):
+            _, r_loc = project(self._locator(), lon, lat, h)
+        k = self.segment_of_row(np.where(np.isfinite(r_loc), r_loc, 0.0))
+        col = np.full(n, np.nan)
+        row = np.full(n, np.nan)
+        todo = np.arange(n)
+        for step in range(max_steps):
+            kk = k[todo]
+            for s in np.unique(kk):
+                idx = todo[kk == s]
+                col[idx], row[idx] = project(self.segments[s].rpc, lon[idx], lat[idx], h[idx])
+            k_new = self.segment_of_row(np.where(np.isfinite(row[todo]), row[todo], 0.0))
+            moved = k_new != kk
+            if step == max_steps - 1 or not moved.any():
+                # The few points still moving sit on a boundary, where both neighbours apply: keep the last one.
+                break
+            todo = todo[moved]
+            k[todo] = k_new[moved]
+        return k, col, row
+
+    def _domain(self, k, lon, lat, h):
+        ok = np.zeros(lon.size, dtype=bool)
+        for s in np.unique(k):
+            idx = k == s
+            ok[idx] = in_domain(self.segments[s].rpc, lon[idx], lat[idx], h[idx], margin=self.domain_margin)
+        return ok
+
+    # -- contract ----------------------------------------------------------------------------------------------------
+
+    def _ground_to_image(self, lon, lat, h):
+        k, col, row = self._choose(lon, lat, h)
+        status = np.where(self._domain(k, lon, lat, h), Status.OK, Status.OUTSIDE_DOMAIN).astype(np.int8)
+        return col, row, status
+
+    def _image_to_ground(self, col, row, h):
+        k = self.segment_of_row(row)
+        lon = np.full(col.shape, np.nan)
+        lat = np.full(col.shape, np.nan)
+        status = np.full(col.shape, Status.OK, dtype=np.int8)
+        for s in np.unique(k):
+            idx = k == s
+            lon[idx], lat[idx], status[idx] = localize(self.segments[s].rpc, col[idx], row[idx], h[idx],
+                                                       margin=self.domain_margin)
+        return lon, lat, status
+
+    def derivatives(self, lon, lat, h):
+        """Projections and analytic d(col, row)/d(lon, lat, h) of the chosen segment RPC; no parameters."""
+        lon, lat, h = (np.asarray(a, dtype=np.float64).reshape(-1) for a in np.broadcast_arrays(lon, lat, h))
+        n = lon.size
+        col = np.full(n, np.nan)
+        row = np.full(n, np.nan)
+        d_ground = np.full((n, 2, 3), np.nan)
+        finite = np.isfinite(lon) & np.isfinite(lat) & np.isfinite(h)
+        f = np.flatnonzero(finite)
+        if f.size:
+            k, _, _ = self._choose(lon[f], lat[f], h[f])
+            ok = self._domain(k, lon[f], lat[f], h[f])
+            for s in np.unique(k):
+                sel = k == s
+                idx = f[sel]
+                c, r, jac = project_derivatives(self.segments[s].rpc, lon[idx], lat[idx], h[idx])
+                keep = ok[sel]
+                col[idx[keep]], row[idx[keep]] = c[keep], r[keep]
+                d_ground[idx] = jac
+        return Derivatives(col, row, np.zeros((n, 2, 0)), d_ground)
+
+    def describe(self):
+        d = super().describe()
+        d["segments"] = [{"rows": list(s.rows), "check_max_px": s.check_max_px} for s in self.segments]
+        d["max_error_px"] = self.max_error_px
+        return d
+
+    # -- the index document ------------------------------------------------------------------------------------------
+
+    def to_index(self, *, rpb_files=None, **extra) -> dict:
+        """The JSON-able index document (``"format": "geoortho-segmented-rpc"``); see ``docs/rpc.md``.
+
+        ``rpb_files`` optionally names one ``.RPB`` per segment (written by the caller); ``extra`` adds top-level
+        provenance entries (``source``, ``sensor``).
+        """
+        def num(v):
+            return None if v is None or not math.isfinite(v) else float(v)
+
+        segs = []
+        for i, s in enumerate(self.segments):
+            d = s.rpc.to_dict()
+            rpc = {k: float(d[k]) for k in _RPC_KEYS}
+            rpc.update({k: [float(x) for x in d[k].split()] for k in _COEF_KEYS})
+            entry = {"rows": [s.rows[0], s.rows[1]], "fit_rows": [s.fit_rows[0], s.fit_rows[1]],
+                     "residuals_px": {"fit_rms": num(s.fit_rms_px), "fit_max": num(s.fit_max_px),
+                                      "check_rms": num(s.check_rms_px), "check_max": num(s.check_max_px)},
+                     "rpc": rpc}
+            if rpb_files is not None:
+                entry["rpb"] = rpb_files[i]
+            segs.append(entry)
+        doc = {"format": INDEX_FORMAT, "version": INDEX_VERSION, "pixel_convention": "gdal",
+               "width": self.width, "height": self.height, "height_range_m": list(self._height_range),
+               "max_error_px": self.max_error_px, "overlap_lines": self.overlap_lines}
+        doc.update({k: v for k, v in extra.items() if v is not None})
+        doc["segments"] = segs
+        return doc
+
+    @classmethod
+    def from_index(cls, doc, *, path=None, **options) -> "SegmentedRPCModel":
+        """A model from an index document (a parsed JSON object); errors name the file and the field."""
+        def fail(msg, fld):
+            raise ModelFormatError(msg, path=path, field=fld)
+
+        if not isinstance(doc, dict) or doc.get("format") != INDEX_FORMAT:
+            fail(f"not a segmented RPC index (expected \"format\": \"{INDEX_FORMAT}\")", "format")
+        if doc.get("version") != INDEX_VERSION:
+            fail(f"unsupported version {doc.get('version')!r} (this reader knows {INDEX_VERSION})", "version")
+
+        def positive_int(key):
+            v = doc.get(key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v < 1:
+                fail(f"expected a positive whole number, got {v!r}", key)
+            return int(v)
+
+        def pair(v, fld):
+            if (not isinstance(v, (list, tuple)) or len(v) != 2
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                               for x in v)):
+                fail(f"expected two numbers, got {str(v)[:40]}", fld)
+            return float(v[0]), float(v[1])
+
+        width, height = positive_int("width"), positive_int("height")
+        hr = pair(doc.get("height_range_m"), "height_range_m")
+        if not hr[1] > hr[0]:
+            fail(f"expected min < max, got {list(hr)}", "height_range_m")
+        raw = doc.get("segments")
+        if not isinstance(raw, list) or not raw:
+            fail("expected a non-empty list of segments", "segments")
+        segs = []
+        for i, s in enumerate(raw):
+            where = f"segments[{i}]"
+            if not isinstance(s, dict):
+                fail("expected an object", where)
+            rows = pair(s.get("rows"), f"{where}.rows")
+            fit_rows = pair(s.get("fit_rows", list(rows)), f"{where}.fit_rows")
+            if not isinstance(s.get("rpc"), dict):
+                fail("expected an object of GDAL RPC keys", f"{where}.rpc")
+            rpc = _rpc_from_json(s["rpc"], path, f"{where}.rpc")
+            res = s.get("residuals_px") or {}
+            vals = [res.get(k) for k in ("fit_rms", "fit_max", "check_rms", "check_max")]
+            vals = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else math.nan for v in vals]
+            segs.append(RPCSegment(rpc, rows, fit_rows, *vals))
+        if segs[0].rows[0] != 0 or segs[-1].rows[1] != height:
+            fail(f"segment rows must run from 0 to the image height {height}", "segments")
+        for i in range(1, len(segs)):
+            if segs[i].rows[0] != segs[i - 1].rows[1] or not segs[i].rows[1] > segs[i].rows[0]:
+                fail("segment rows must be contiguous increasing [start, stop) ranges", f"segments[{i}].rows")
+        opt = {k: doc.get(k) for k in ("max_error_px", "overlap_lines")
+               if isinstance(doc.get(k), (int, float)) and not isinstance(doc.get(k), bool)}
+        opt.update(options)
+        return cls(segs, width=width, height=height, height_range_m=hr, source=None if path is None else str(path),
+                   **opt)
+
+
+def _rpc_from_json(d: dict, path, where: str) -> RPC:
+    """An :class:`RPC` from the index's GDAL keys (numbers, and lists of 20 numbers for the coefficients)."""
+    def fail(msg, key):
+        raise ModelFormatError(msg, path=path, field=f"{where}.{key}")
+
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    kw = {}
+    for key in _RPC_KEYS:
+        if key not in d:
+            fail("missing RPC field", key)
+        if not number(d[key]):
+            fail(f"expected a finite number, got {str(d[key])[:40]!r}", key)
+        kw[key] = float(d[key])
+    for key in _COEF_KEYS:
+        v = d.get(key)
+        if not isinstance(v, list) or len(v) != 20 or not all(number(x) for x in v):
+            fail(f"expected a list of 20 finite numbers, got {str(v)[:40]}", key)
+        kw[key] = np.array(v, dtype=np.float64)
+    names = {"LINE_OFF": "line_off", "SAMP_OFF": "samp_off", "LAT_OFF": "lat_off", "LONG_OFF": "lon_off",
+             "HEIGHT_OFF": "height_off", "LINE_SCALE": "line_scale", "SAMP_SCALE": "samp_scale",
+             "LAT_SCALE": "lat_scale", "LONG_SCALE": "lon_scale", "HEIGHT_SCALE": "height_scale",
+             "LINE_NUM_COEFF": "line_num", "LINE_DEN_COEFF": "line_den", "SAMP_NUM_COEFF": "samp_num",
+             "SAMP_DEN_COEFF": "samp_den"}
+    try:
+        return RPC(**{names[k]: v for k, v in kw.items()})
+    except ModelFormatError as exc:
+        fail(exc.message, exc.field)
