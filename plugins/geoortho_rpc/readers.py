@@ -37,8 +37,12 @@ _SCALARS = {
 _VECTORS = {"LINE_NUM_COEFF": "line_num", "LINE_DEN_COEFF": "line_den", "SAMP_NUM_COEFF": "samp_num",
             "SAMP_DEN_COEFF": "samp_den"}
 
-#: Formats :func:`sniff_format` names.
-FORMATS = ("raster", "rpb", "rpc_txt", "dimap", "dg_xml", "rpcm_json")
+#: Formats :func:`sniff_format` names ("segmented_json": a geoortho segmented-RPC index, several RPCs, opened as
+#: the ``rpc_segments`` sensor model).
+FORMATS = ("raster", "rpb", "rpc_txt", "dimap", "dg_xml", "rpcm_json", "segmented_json")
+
+#: How a segmented-RPC index names itself (``"format": "geoortho-segmented-rpc"``, near the top of the file).
+_SEGMENTED = re.compile(r'"format"\s*:\s*"geoortho-segmented-rpc"')
 
 _NUMBER = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eEdD][-+]?\d+)?)(?:\s+[A-Za-z%]*)?\s*$")
 
@@ -345,6 +349,8 @@ def sniff_format(path) -> str | None:
             return kind
         # A file with some RPC keys is claimed even when others are missing, so the reader can name them.
         if stripped.startswith("{"):
+            if _SEGMENTED.search(text):
+                return "segmented_json"
             keys = r'"(row_num|row_offset|col_num|LINE_NUM_COEFF|LINE_OFF)"'
             return "rpcm_json" if re.search(keys, _read_text(p)) else None
         up = text.upper()
@@ -379,6 +385,9 @@ def read_rpc(path):
     if stripped.startswith("<"):
         return read_xml_rpc(p)
     if stripped.startswith("{"):
+        if _SEGMENTED.search(head):
+            raise UnsupportedModelError("a segmented RPC index holds one RPC per segment of rows; open it as the "
+                                        "'rpc_segments' sensor model", path=p)
         return read_rpcm_json(p)
     if "\0" in head:
         return read_raster_rpc(p)
@@ -389,6 +398,17 @@ def read_rpc(path):
     if not any(k.startswith(("LINE_NUM_COEFF", "SAMP_NUM_COEFF", "LAT_OFF")) for k in d):
         raise UnsupportedModelError("not an RPC file (no LINE_NUM_COEFF / LAT_OFF fields)", path=p)
     return rpc_from_mapping(d, path=p), None
+
+
+def read_segmented_index(path) -> dict:
+    """The parsed JSON document of a segmented-RPC index (checked by ``SegmentedRPCModel.from_index``)."""
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise InputFileError("file not found", path=p)
+    try:
+        return json.loads(_read_text(p))
+    except json.JSONDecodeError as exc:
+        raise ModelFormatError(f"not valid JSON ({exc.msg} at line {exc.lineno})", path=p) from None
 
 
 # Older names, kept for callers of the first version of this module.

@@ -11,7 +11,9 @@ import warnings
 
 import numpy as np
 
-from geoortho.atomic import atomic_output
+from dataclasses import replace as _replace
+
+from geoortho.atomic import atomic_output, write_json
 from geoortho.errors import InputFileError
 from geoortho.rpc import RPC
 
@@ -130,3 +132,41 @@ def write_rpc_sidecar(path, rpc: RPC) -> str:
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
     return p
+
+
+def write_segmented_rpc(path, model, *, rpb: bool = False, **extra) -> list[str]:
+    """Write a :class:`geoortho.rpc_segments.SegmentedRPCModel` as its JSON index (atomically).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The index, conventionally ``OUT.json``.
+    model : geoortho.rpc_segments.SegmentedRPCModel
+    rpb : bool
+        Also write one DigitalGlobe ``.RPB`` per segment next to the index, ``<OUT stem>.seg<k>.RPB``, with its line
+        offset relative to the segment's first row (as DigitalGlobe's tiles: the RPB of an image cut from that
+        row). The index names them (``"rpb"``); they are written first, the index last.
+    **extra
+        Top-level provenance entries of the index (``source``, ``sensor``).
+
+    Returns
+    -------
+    list of str
+        The files written, the index last.
+    """
+    p = os.fspath(path)
+    _check_folder(p)
+    written = []
+    names = None
+    if rpb:
+        stem = os.path.splitext(p)[0]
+        width = max(2, len(str(len(model.segments) - 1)))
+        names = []
+        for k, seg in enumerate(model.segments):
+            name = f"{stem}.seg{k:0{width}d}.RPB"
+            tile = _replace(seg.rpc, line_off=seg.rpc.line_off - seg.rows[0])
+            written.append(write_rpc_sidecar(name, tile))
+            names.append(os.path.basename(name))
+    write_json(p, model.to_index(rpb_files=names, **extra))
+    written.append(p)
+    return written
