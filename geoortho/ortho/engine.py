@@ -7,6 +7,9 @@ sampler (:mod:`geoortho.ortho.heights`), the tile's grid and the :class:`~geoort
 2. Source positions: exact, or from the refined lattice (:mod:`geoortho.ortho.lattice`).
 3. Pixels whose position falls outside the source image are masked.
 4. The source window those positions need (plus the kernel's margin) is read and resampled.
+
+Steps 2 (per pixel), 3 and 4 run in one C loop without the GIL when the extension is built
+(:mod:`geoortho.ortho.native`); the numpy path below is the reference and the fallback.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from .config import OrthoConfig, output_nodata
 from .heights import height_sampler
 from .memory import keep_freed_memory
 from .lattice import exact_map, fit_lattice, normalized_heights
+from . import native
 from .resample import kernel_offsets, resample_window
 
 
@@ -140,6 +144,7 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
         return empty()
     W, H = reader.width, reader.height
     all_h = bool(hvalid.all())
+    use_native = native.supports(reader.dtype, reader.count)
     fit = None if config.exact else fit_lattice(model, g, h, hvalid, config.max_error_px, h_offset=h_offset)
     if fit is not None:
         lat = fit.lattice
@@ -154,7 +159,13 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
             return empty(method, err, at, points)
         window = _window(cmin, cmax, rmin, rmax, kernel, 1)
         c0, r0 = window[0], window[1]
-        u, v = lat.pixels(normalized_heights(lat, h, hvalid, all_h, h_offset), (c0 + 0.5, r0 + 0.5))
+        t32 = normalized_heights(lat, h, hvalid, all_h, h_offset)
+        if use_native:
+            data, svalid = reader.read(*window)
+            out, valid = native.sample_lattice(data, svalid, window, (W, H), lat, t32, hvalid, kernel, nodata,
+                                               all_heights=all_h)
+            return TileResult(tile.row_off, tile.col_off, out, valid, method, err, at, points, window)
+        u, v = lat.pixels(t32, (c0 + 0.5, r0 + 0.5))
         if inside_all:
             inside = None
         elif geom_inside:
@@ -179,6 +190,11 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
         cs, rs = cm.col[inside], cm.row[inside]
         window = _window(float(cs.min()), float(cs.max()), float(rs.min()), float(rs.max()), kernel, 0)
         c0, r0 = window[0], window[1]
+        if use_native:
+            data, svalid = reader.read(*window)
+            out, valid = native.sample_positions(data, svalid, window, (W, H), cm.col, cm.row, hvalid, kernel,
+                                                 nodata)
+            return TileResult(tile.row_off, tile.col_off, out, valid, method, err, at, points, window)
         u, v = cm.col - (0.5 + c0), cm.row - (0.5 + r0)
         if inside.all():
             inside = sel = None
