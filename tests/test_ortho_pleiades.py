@@ -123,49 +123,53 @@ def test_agrees_with_gdalwarp(tmp_path, pair, model1, dem, grid):
     assert (diff[sound] > 0).mean() < 0.01
 
 
-def _shifts(a, b, va, vb, w=64, min_valid=0.9):
-    import cv2
+def _shifts(o_a, o_b, **kw):
+    """Co-registration report of two :class:`OrthoArrays` of one grid (band 1, their masks)."""
+    from geoortho.accuracy.coregistration import coregistration
 
-    win = cv2.createHanningWindow((w, w), cv2.CV_64F)
-    out = []
-    for r in range(0, a.shape[0] - w + 1, w // 2):
-        for c in range(0, a.shape[1] - w + 1, w // 2):
-            v = va[r:r + w, c:c + w] & vb[r:r + w, c:c + w]
-            if v.mean() < min_valid:
-                continue
-            aa, bb = a[r:r + w, c:c + w].copy(), b[r:r + w, c:c + w].copy()
-            aa[~v], bb[~v] = aa[v].mean(), bb[v].mean()
-            if aa.std() < 5:
-                continue
-            (dx, dy), _ = cv2.phaseCorrelate(aa, bb, win)
-            out.append((dx, dy))
-    return np.array(out)
+    return coregistration(o_a.data[0].astype(np.float64), o_b.data[0].astype(np.float64), 64,
+                          valid_a=o_a.valid, valid_b=o_b.valid, pixel_size_m=o_a.grid.resolution[0], **kw)
 
 
 def test_the_pair_coregisters(pair, model1, dem, grid):
+    """Issue 3: the orthos of img_01 and img_02 co-register within 0.3 px where the DSM is valid.
+
+    The raw RPCs disagree by ~0.75 px (the pair's relative pointing error, which s2p removed before it made this
+    DSM). The relative correction is estimated as a user would (docs/bundle.md): SIFT tie points, the block
+    adjustment with img_01 held as delivered (the DSM is in its geometry) and a shift (a0, b0) of img_02's RPC,
+    tie-point heights tied to the DSM (2 m) so that the part along the epipolar lines is determined too. The shifts
+    are measured by least-squares matching in 64 px windows (docs/accuracy.md, "Co-registration").
+    """
     pytest.importorskip("cv2")
+    from geoortho.bundle import BundleConfig, adjust_block
+    from geoortho.tiepoints import TiePointConfig, find_tie_points, read_image
+
     img1, img2, _ = pair
     model2 = geoortho.open_sensor(img2)
+    fixed1, free2 = model1.with_adjustment("none"), model2.with_adjustment("shift")
+    tp = find_tie_points([read_image(str(img1)), read_image(str(img2))], [fixed1, free2], terrain=dem,
+                         config=TiePointConfig())
+    adj = adjust_block([fixed1, free2], tp.tracks, image_names=[str(img1), str(img2)], terrain=dem,
+                       config=BundleConfig(tie_sigma_px=0.2, reject_sigma=4.0, terrain_sigma_m=2.0))
+    model2_adj = adj.models[1]
     with RasterReader(img1) as r1, RasterReader(img2) as r2:
         o1 = orthorectify_array(model1, r1, dem, grid)
-        o2 = orthorectify_array(model2, r2, dem, grid)
-        a, b = o1.data[0].astype(np.float64), o2.data[0].astype(np.float64)
-        raw = _shifts(a, b, o1.valid, o2.valid)
-        assert len(raw) > 100
-        d = np.median(raw, axis=0)  # ortho pixels: img_02's ortho is shifted by d from img_01's
-        # The raw RPCs of the pair disagree by a constant ~0.7 px (s2p corrects this relative pointing error
-        # before it computes the DSM). Remove it as s2p does: a shift of img_02's RPC in image space.
-        sub = grid.window(grid.height // 2, grid.width // 2, 2, 2)
-        m = exact_map(model2, sub, np.full(sub.shape, float(np.nanmean(dem.height_bounds_m()))))
-        jac = np.array([[m.col[0, 1] - m.col[0, 0], m.col[1, 0] - m.col[0, 0]],
-                        [m.row[0, 1] - m.row[0, 0], m.row[1, 0] - m.row[0, 0]]])
-        a0, b0 = jac @ d
-        names = [p.name for p in model2.parameters()]
-        values = [a0 if n == "a0" else b0 if n == "b0" else 0.0 for n in names]
-        o2c = orthorectify_array(model2.with_parameters(values), r2, dem, grid)
-        fixed = _shifts(a, o2c.data[0].astype(np.float64), o1.valid, o2c.valid)
-    mag_raw, mag = np.hypot(*raw.T), np.hypot(*fixed.T)
-    print(f"\nimg_01 vs img_02 orthos, {len(fixed)} windows of 64 px: raw RPCs median shift {np.median(mag_raw):.2f} px "
-          f"(mean {raw.mean(axis=0).round(2)}); after one image shift ({a0:.2f}, {b0:.2f}) px: median "
-          f"{np.median(mag):.3f} px, 90 % {np.percentile(mag, 90):.3f} px, max {mag.max():.2f} px")
-    assert np.median(mag) <= 0.3 and np.percentile(mag, 90) <= 0.3
+        raw = _shifts(o1, orthorectify_array(model2, r2, dem, grid))
+        o2 = orthorectify_array(model2_adj, r2, dem, grid)
+    rep = _shifts(o1, o2)
+    every = _shifts(o1, o2, max_sigma_px=np.inf)  # the precision screen off: every window >= 80 % valid
+    s, e = rep.stats(), every.stats()
+    b = model2_adj.bias
+    print(f"\nraw RPCs: {raw.summary()}\nimg_02 shifted by the adjustment (a0 {b['a0']:+.3f}, b0 {b['b0']:+.3f} px; "
+          f"tie-point RMS {adj.report['tie_points']['before']['rms_px']:.3f} -> "
+          f"{adj.report['tie_points']['after']['rms_px']:.3f} px):\n  {rep.summary()}\n  precision screen off: "
+          f"{every.summary()}")
+    assert raw.stats()["median_px"] > 0.5  # the disagreement is real and is measured
+    assert 0.5 < -b["a0"] < 0.9 and abs(b["b0"]) < 0.3
+    # windows: 462 of 64 px every 32 px; those below 80 % valid (20, at the edges and big holes) are not measured
+    assert rep.screened["mask"] <= 25 and rep.screened["diverged"] == 0 and rep.screened["ncc"] == 0
+    assert s["n"] >= 250  # screened out otherwise: precision (low texture, shadows), see docs/accuracy.md
+    assert s["median_px"] <= 0.1 and s["p90_px"] <= 0.2 and s["p99_px"] <= 0.25
+    assert s["max_px"] <= 0.3  # the criterion, in every window measured well enough to test it
+    assert e["n"] >= 430 and e["max_px"] <= 0.3  # and it holds even where the measurement is noisier
+    assert abs(s["mean_dx_px"]) < 0.05 and abs(s["mean_dy_px"]) < 0.05  # no relative shift left
