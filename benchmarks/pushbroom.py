@@ -6,8 +6,10 @@ Cameras: the DigitalGlobe WorldView-1 camera of ``rpc-files/rpc_WV3.xml`` (all l
 reader sets them, and off), the Mars CTX camera (``usgscsm-isd/ctxLineScan.json``; no RPC: it is not on Earth), and a
 synthetic Earth camera (no data needed). Points are spread over the image and the model's height range, located
 with the model first. The fitted RPC is ``geoortho.rpc.fit_rpc(model)``, evaluated with ``geoortho.rpc.project``
-(the same maths ``RPCModel.ground_to_image`` runs). It prints the median wall time over ``--repeat`` runs, points per
-second, and the ratio of the RPC's throughput to the rigorous model's.
+(the same maths ``RPCModel.ground_to_image`` runs). The segmented RPC is ``geoortho.rpc_segments.fit_rpc_segments(
+model, 0.01)`` (one RPC per segment of rows, as many as the 0.01 px bound needs), timed through its sensor model's
+``ground_to_image`` (segment choice, domain check and status included). It prints the median wall time over
+``--repeat`` runs, points per second, and the ratios of the RPCs' throughput to the rigorous model's.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from geoortho.errors import FitWarning
 from geoortho.rpc import fit_rpc, project
+from geoortho.rpc_segments import fit_rpc_segments
 from geoortho_pushbroom import Corrections, open_pushbroom
 from geoortho_pushbroom.synthetic import synthetic_pushbroom
 
@@ -66,6 +69,7 @@ def main(argv=None):
     n = args.points
     print(f"ground -> image, {n} points, median of {args.repeat} runs")
     print(f"{'camera':32s} {'rigorous s':>10s} {'pts/s':>11s} {'RPC s':>8s} {'pts/s':>11s} {'RPC/rigorous':>12s}  fit")
+    segmented = []
     for name, m in cams:
         lon, lat, h = _points(m, n)
         t_m = _median_time(lambda: m.ground_to_image(lon, lat, h), args.repeat)
@@ -76,8 +80,21 @@ def main(argv=None):
             t_r = _median_time(lambda: project(rep.rpc, lon, lat, h), args.repeat)
             fit = f"check max {rep.check_max_px:.3g} px"
             print(f"{name:32s} {t_m:10.3f} {n / t_m:11.0f} {t_r:8.3f} {n / t_r:11.0f} {t_m / t_r:12.1f}  {fit}")
+            t0 = time.perf_counter()
+            seg = fit_rpc_segments(m, 0.01)
+            t_fit = time.perf_counter() - t0
+            sm = seg.model()
+            sm.ground_to_image(lon[:10], lat[:10], h[:10])  # the segment locator is fitted on first use
+            t_s = _median_time(lambda: sm.ground_to_image(lon, lat, h), args.repeat)
+            segmented.append((name, seg, t_fit, t_m, t_r, t_s))
         else:
             print(f"{name:32s} {t_m:10.3f} {n / t_m:11.0f} {'-':>8s} {'-':>11s} {'-':>12s}")
+    print(f"\nsegmented RPC (0.01 px bound), the same points, through SegmentedRPCModel.ground_to_image")
+    print(f"{'camera':32s} {'segments':>8s} {'fit s':>6s} {'seg s':>8s} {'pts/s':>11s} {'seg/rigorous':>12s} "
+          f"{'seg/1 RPC':>9s}  check max px")
+    for name, seg, t_fit, t_m, t_r, t_s in segmented:
+        print(f"{name:32s} {seg.n_segments:8d} {t_fit:6.1f} {t_s:8.3f} {n / t_s:11.0f} {t_m / t_s:12.1f} "
+              f"{t_r / t_s:9.2f}  {seg.check_max_px:.3g}")
 
 
 if __name__ == "__main__":

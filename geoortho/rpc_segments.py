@@ -304,6 +304,9 @@ class SegmentedRPCModel(SensorModel):
             raise SensorModelError("segment rows must be contiguous increasing [start, stop) ranges", path=source,
                                    field="segments")
         self._starts = starts
+        self._next = np.append(starts[1:], np.inf)
+        self._uniform = bool(len(segs) * 2 <= self.height
+                             and [s.rows for s in segs] == segment_rows(self.height, len(segs)))
         self._locator_rpc = None
 
     def height_range_m(self):
@@ -317,8 +320,16 @@ class SegmentedRPCModel(SensorModel):
 
     def segment_of_row(self, row) -> np.ndarray:
         """Index of the segment serving each GDAL row (rows above the image: 0; below it: the last)."""
-        k = np.searchsorted(self._starts, np.asarray(row, dtype=np.float64), side="right") - 1
-        return np.clip(k, 0, len(self.segments) - 1)
+        row = np.asarray(row, dtype=np.float64)
+        n = len(self.segments)
+        if self._uniform and n > 1:
+            # Segments of segment_rows(): the even split, then at most one step to the whole-row boundary.
+            k = np.clip(np.floor(row * (n / self.height)), 0, n - 1).astype(np.intp)
+            k -= (k > 0) & (row < self._starts[k])
+            k += (k < n - 1) & (row >= self._next[k])
+            return k
+        k = np.searchsorted(self._starts, row, side="right") - 1
+        return np.clip(k, 0, n - 1)
 
     def _locator(self) -> RPC:
         """One RPC over the whole image, fitted to the segment RPCs: only a first guess of each point's segment."""
@@ -340,46 +351,59 @@ class SegmentedRPCModel(SensorModel):
             self._locator_rpc = fit_rpc_to_points(*pts, order=3 if len(self.segments) > 2 else 2)
         return self._locator_rpc
 
-    def _choose(self, lon, lat, h, max_steps: int = 4):
-        """Segment index and projection (col, row) of each ground point (see the class notes)."""
-        n_seg = len(self.segments)
+    def _grouped(self, k, lon, lat, h):
+        """Project each point with the RPC of its segment ``k``: (col, row, inside the domain). Points are sorted
+        by segment once, so each RPC runs on one contiguous block."""
         n = lon.size
-        if n_seg == 1:
-            col, row = project(self.segments[0].rpc, lon, lat, h)
-            return np.zeros(n, dtype=np.intp), col, row
+        col = np.empty(n)
+        row = np.empty(n)
+        ok = np.empty(n, dtype=bool)
+        if n == 0:
+            return col, row, ok
+        small = k.astype(np.int16) if len(self.segments) < 2**15 else k
+        order = np.argsort(small, kind="stable")  # a radix sort on int16
+        ends = np.cumsum(np.bincount(k, minlength=len(self.segments)))
+        lo_, la_, h_ = lon[order], lat[order], h[order]
+        c_s, r_s, ok_s = np.empty(n), np.empty(n), np.empty(n, dtype=bool)
+        start = 0
+        for s, stop in enumerate(ends):
+            if stop > start:
+                sl = slice(start, stop)
+                rpc = self.segments[s].rpc
+                c_s[sl], r_s[sl] = project(rpc, lo_[sl], la_[sl], h_[sl])
+                ok_s[sl] = in_domain(rpc, lo_[sl], la_[sl], h_[sl], margin=self.domain_margin)
+            start = stop
+        col[order], row[order], ok[order] = c_s, r_s, ok_s
+        return col, row, ok
+
+    def _choose(self, lon, lat, h, max_steps: int = 4):
+        """Segment index, projection (col, row) and domain flag of each ground point (see the class notes)."""
+        if len(self.segments) == 1:
+            k = np.zeros(lon.size, dtype=np.intp)
+            return (k,) + self._grouped(k, lon, lat, h)
         with np.errstate(all="ignore"):
             _, r_loc = project(self._locator(), lon, lat, h)
         k = self.segment_of_row(np.where(np.isfinite(r_loc), r_loc, 0.0))
-        col = np.full(n, np.nan)
-        row = np.full(n, np.nan)
-        todo = np.arange(n)
-        for step in range(max_steps):
-            kk = k[todo]
-            for s in np.unique(kk):
-                idx = todo[kk == s]
-                col[idx], row[idx] = project(self.segments[s].rpc, lon[idx], lat[idx], h[idx])
-            k_new = self.segment_of_row(np.where(np.isfinite(row[todo]), row[todo], 0.0))
-            moved = k_new != kk
-            if step == max_steps - 1 or not moved.any():
-                # The few points still moving sit on a boundary, where both neighbours apply: keep the last one.
+        col, row, ok = self._grouped(k, lon, lat, h)
+        todo = np.arange(lon.size)
+        for _ in range(max_steps - 1):
+            r = row[todo]
+            k_new = self.segment_of_row(np.where(np.isfinite(r), r, 0.0))
+            moved = k_new != k[todo]
+            if not moved.any():
                 break
+            # Points whose row fell in another segment are projected again with that segment's RPC; the last
+            # projection is kept for the few still moving (they sit on a boundary, where both neighbours apply).
             todo = todo[moved]
             k[todo] = k_new[moved]
-        return k, col, row
-
-    def _domain(self, k, lon, lat, h):
-        ok = np.zeros(lon.size, dtype=bool)
-        for s in np.unique(k):
-            idx = k == s
-            ok[idx] = in_domain(self.segments[s].rpc, lon[idx], lat[idx], h[idx], margin=self.domain_margin)
-        return ok
+            col[todo], row[todo], ok[todo] = self._grouped(k[todo], lon[todo], lat[todo], h[todo])
+        return k, col, row, ok
 
     # -- contract ----------------------------------------------------------------------------------------------------
 
     def _ground_to_image(self, lon, lat, h):
-        k, col, row = self._choose(lon, lat, h)
-        status = np.where(self._domain(k, lon, lat, h), Status.OK, Status.OUTSIDE_DOMAIN).astype(np.int8)
-        return col, row, status
+        _, col, row, ok = self._choose(lon, lat, h)
+        return col, row, np.where(ok, Status.OK, Status.OUTSIDE_DOMAIN).astype(np.int8)
 
     def _image_to_ground(self, col, row, h):
         k = self.segment_of_row(row)
@@ -402,8 +426,7 @@ class SegmentedRPCModel(SensorModel):
         finite = np.isfinite(lon) & np.isfinite(lat) & np.isfinite(h)
         f = np.flatnonzero(finite)
         if f.size:
-            k, _, _ = self._choose(lon[f], lat[f], h[f])
-            ok = self._domain(k, lon[f], lat[f], h[f])
+            k, _, _, ok = self._choose(lon[f], lat[f], h[f])
             for s in np.unique(k):
                 sel = k == s
                 idx = f[sel]

@@ -204,6 +204,19 @@ def test_derivatives_are_those_of_the_chosen_rpc():
     assert np.isnan(d.col[3]) and np.all(np.isnan(d.d_ground[3]))
 
 
+def test_segment_of_row(seven_segments):
+    sm = seven_segments.model()
+    assert sm._uniform
+    starts = np.array([s.rows[0] for s in sm.segments])
+    rows = np.concatenate([np.linspace(-50, 2050, 4001), starts, starts - 1e-9, starts + 1e-9, [np.inf, -np.inf]])
+    want = np.clip(np.searchsorted(starts, rows, side="right") - 1, 0, 6)
+    np.testing.assert_array_equal(sm.segment_of_row(rows), want)
+    # segments that are not the even split use the general search
+    odd = SegmentedRPCModel(seven_segments.segments, width=2000, height=2000, height_range_m=(0, 1))
+    odd._uniform = False
+    np.testing.assert_array_equal(odd.segment_of_row(rows), want)
+
+
 def test_bad_segments_are_refused():
     fit = fit_rpc_segments(jittery(height=500), BOUND, segments=2)
     s0, s1 = fit.segments
