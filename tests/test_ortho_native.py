@@ -108,3 +108,21 @@ def test_the_environment_switch(monkeypatch):
         monkeypatch.delenv("GEOORTHO_NATIVE")
         importlib.reload(native)
     assert native.AVAILABLE
+
+
+@needs_native
+def test_the_dem_row_pass_agrees_with_the_numpy_path(monkeypatch, model, dem, grid):
+    from geoortho.ortho.heights import height_sampler
+
+    sampler = height_sampler(dem, grid, model.ellipsoid)
+    for tile in (grid, grid.window(40, 60, 200, 300), grid.window(0, 0, 64, 64)):
+        h, href, v, stats = sampler.relative_stats(tile)
+        monkeypatch.setattr(native, "AVAILABLE", False)
+        hn, hrefn, vn, statsn = sampler.relative_stats(tile)
+        monkeypatch.setattr(native, "AVAILABLE", True)
+        assert statsn is None and href == hrefn
+        assert np.array_equal(v, vn)
+        assert np.allclose(h[v], hn[v], rtol=0, atol=1e-5) and np.all(h[~v] == 0)
+        n_valid, i_lo, i_hi = stats
+        assert n_valid == v.sum() > 0
+        assert h.flat[i_lo] == h[v].min() and h.flat[i_hi] == h[v].max() and v.flat[i_lo] and v.flat[i_hi]

@@ -272,9 +272,10 @@ static int setup(Sampler *s, Buffers *bf, PyObject *src, PyObject *svalid, PyObj
 
 PyDoc_STRVAR(sample_lattice_doc,
 "sample_lattice(src, svalid, dtype, kernel, bands, wr, wc, umin, umax, vmin, vmax, out, valid, nodata,\n"
-"               rows, cols, hvalid, t, coef, step, degree, ny, nx) -> number of valid pixels\n\n"
+"               rows, cols, hvalid, h, hc, inv_hr, coef, step, degree, ny, nx) -> number of valid pixels\n\n"
 "coef: float64 (2, degree + 1, ny, nx), the coefficients of t**k of the window position (u, v) at the lattice\n"
-"nodes (node (i, j) at tile-pixel corner coordinates (j step, i step)); t: float32 (rows, cols).");
+"nodes (node (i, j) at tile-pixel corner coordinates (j step, i step)), t = (h - hc) * inv_hr; h: float32\n"
+"(rows, cols).");
 
 static PyObject *sample_lattice(PyObject *self, PyObject *args)
 {
@@ -282,9 +283,10 @@ static PyObject *sample_lattice(PyObject *self, PyObject *args)
     Sampler s;
     Py_ssize_t rows, cols, step, ny, nx;
     int degree;
-    if (!PyArg_ParseTuple(args, "OOiinnnddddOOdnnOOOninn", &src, &svalid, &s.dtype, &s.kernel, &s.bands, &s.wr,
+    double hc, inv_hr;
+    if (!PyArg_ParseTuple(args, "OOiinnnddddOOdnnOOddOninn", &src, &svalid, &s.dtype, &s.kernel, &s.bands, &s.wr,
                           &s.wc, &s.umin, &s.umax, &s.vmin, &s.vmax, &out, &valid, &s.nodata, &rows, &cols,
-                          &hvalid, &tobj, &cobj, &step, &degree, &ny, &nx))
+                          &hvalid, &tobj, &hc, &inv_hr, &cobj, &step, &degree, &ny, &nx))
         return NULL;
     if (degree < 0 || degree > MAX_DEGREE || step < 1 || nx < 2 || ny < 2) {
         PyErr_SetString(PyExc_ValueError, "bad lattice degree, step or size");
@@ -294,7 +296,7 @@ static PyObject *sample_lattice(PyObject *self, PyObject *args)
     if (setup(&s, &bf, src, svalid, out, valid, hvalid, rows, cols) < 0)
         return NULL;
     Py_buffer tb, cb;
-    if (get_buffer(tobj, &tb, rows * cols * 4, 0, "t") < 0) {
+    if (get_buffer(tobj, &tb, rows * cols * 4, 0, "h") < 0) {
         release(&bf);
         return NULL;
     }
@@ -343,7 +345,7 @@ static PyObject *sample_lattice(PyObject *self, PyObject *args)
             }
             double *ur = rowuv, *vr = rowuv + cols;
             for (Py_ssize_t c = 0; c < cols; c++) {
-                const double tt = t[r * cols + c], f = fx[c];
+                const double tt = ((double)t[r * cols + c] - hc) * inv_hr, f = fx[c];
                 const Py_ssize_t j2 = 2 * jx[c];
                 for (int a = 0; a < 2; a++) {
                     const double *rc = rowc + (a * nk) * nx * 2 + j2;
@@ -408,7 +410,107 @@ static PyObject *sample_positions(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(nvalid);
 }
 
+PyDoc_STRVAR(lerp_rows_doc,
+"lerp_rows(rows, ok, n, cols, a, g, R, h, valid) -> (n_valid, i_lo, i_hi)\n\n"
+"The DEM's row pass: h[r, c] = rows[a[r], c] + g[r] (rows[a[r] + 1, c] - rows[a[r], c]) for R output rows (g[r] = 0:\n"
+"row a[r] alone). rows: float32 (n, cols); ok: uint8 (n, cols) or None; a: int64 (R,); g: float32 (R,);\n"
+"h: float32 (R, cols), 0 where not valid; valid: uint8 (R, cols). A pixel is valid when row a[r] is, and row\n"
+"a[r] + 1 too if g[r] != 0. i_lo, i_hi: flat indexes of the lowest and highest valid heights (-1: none).");
+
+static PyObject *lerp_rows(PyObject *self, PyObject *args)
+{
+    PyObject *robj, *okobj, *aobj, *gobj, *hobj, *vobj;
+    Py_ssize_t n, cols, R, nvalid = 0, ilo = -1, ihi = -1;
+    if (!PyArg_ParseTuple(args, "OOnnOOnOO", &robj, &okobj, &n, &cols, &aobj, &gobj, &R, &hobj, &vobj))
+        return NULL;
+    if (n < 1 || cols < 1 || R < 1) {
+        PyErr_SetString(PyExc_ValueError, "bad shape");
+        return NULL;
+    }
+    Py_buffer rb, okb, ab, gb, hb, vb;
+    int has_ok = okobj != Py_None;
+    if (get_buffer(robj, &rb, n * cols * 4, 0, "rows") < 0)
+        return NULL;
+    if (has_ok && get_buffer(okobj, &okb, n * cols, 0, "ok") < 0) {
+        PyBuffer_Release(&rb);
+        return NULL;
+    }
+    if (get_buffer(aobj, &ab, R * 8, 0, "a") < 0)
+        goto fail_ok;
+    if (get_buffer(gobj, &gb, R * 4, 0, "g") < 0)
+        goto fail_a;
+    if (get_buffer(hobj, &hb, R * cols * 4, 1, "h") < 0)
+        goto fail_g;
+    if (get_buffer(vobj, &vb, R * cols, 1, "valid") < 0)
+        goto fail_h;
+    const float *rows = (const float *)rb.buf, *g = (const float *)gb.buf;
+    const uint8_t *ok = has_ok ? (const uint8_t *)okb.buf : NULL;
+    const int64_t *a = (const int64_t *)ab.buf;
+    float *h = (float *)hb.buf;
+    uint8_t *valid = (uint8_t *)vb.buf;
+    int bad = 0;
+    for (Py_ssize_t r = 0; r < R; r++)
+        if (a[r] < 0 || a[r] >= n || (g[r] != 0.0f && a[r] + 1 >= n))
+            bad = 1;
+    if (bad) {
+        PyErr_SetString(PyExc_ValueError, "row index out of range");
+    } else {
+        Py_BEGIN_ALLOW_THREADS
+        float lo = 0.0f, hi = 0.0f;
+        for (Py_ssize_t r = 0; r < R; r++) {
+            const float *r0 = rows + a[r] * cols, *r1 = r0 + cols;
+            const uint8_t *k0 = ok ? ok + a[r] * cols : NULL, *k1 = k0 ? k0 + cols : NULL;
+            const float gr = g[r];
+            float *hr = h + r * cols;
+            uint8_t *vr = valid + r * cols;
+            for (Py_ssize_t c = 0; c < cols; c++) {
+                float x;
+                int v;
+                if (gr != 0.0f) {
+                    x = r0[c] + gr * (r1[c] - r0[c]);
+                    v = !k0 || (k0[c] && k1[c]);
+                } else {
+                    x = r0[c];
+                    v = !k0 || k0[c];
+                }
+                if (!v)
+                    x = 0.0f;
+                hr[c] = x;
+                vr[c] = (uint8_t)v;
+                if (v) {
+                    Py_ssize_t p = r * cols + c;
+                    if (ilo < 0 || x < lo) {
+                        lo = x;
+                        ilo = p;
+                    }
+                    if (ihi < 0 || x > hi) {
+                        hi = x;
+                        ihi = p;
+                    }
+                    nvalid++;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+    }
+    PyBuffer_Release(&vb);
+fail_h:
+    PyBuffer_Release(&hb);
+fail_g:
+    PyBuffer_Release(&gb);
+fail_a:
+    PyBuffer_Release(&ab);
+fail_ok:
+    if (has_ok)
+        PyBuffer_Release(&okb);
+    PyBuffer_Release(&rb);
+    if (PyErr_Occurred())
+        return NULL;
+    return Py_BuildValue("nnn", nvalid, ilo, ihi);
+}
+
 static PyMethodDef methods[] = {
+    {"lerp_rows", lerp_rows, METH_VARARGS, lerp_rows_doc},
     {"sample_lattice", sample_lattice, METH_VARARGS, sample_lattice_doc},
     {"sample_positions", sample_positions, METH_VARARGS, sample_positions_doc},
     {NULL, NULL, 0, NULL},

@@ -119,9 +119,10 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
     g = tile.grid
     rows, cols = g.shape
     kernel = config.resampling
-    relative = None if config.exact else getattr(heights, "relative", None)
+    relative = None if config.exact else getattr(heights, "relative_stats", None)
+    stats = None
     if relative is not None:
-        h, h_offset, hvalid = relative(g)  # float32 heights relative to h_offset
+        h, h_offset, hvalid, stats = relative(g)  # float32 heights relative to h_offset
     else:
         h, hvalid = heights(g)
         h_offset = 0.0
@@ -140,12 +141,17 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
                           np.full((reader.count, rows, cols), nodata, dtype=reader.dtype),
                           np.zeros((rows, cols), dtype=bool), method, err, at, points, None)
 
-    if not hvalid.any():
+    if stats is not None:  # the C row pass counted the valid heights and found the extremes
+        n_valid, i_lo, i_hi = stats
+        any_h, all_h, extremes = n_valid > 0, n_valid == hvalid.size, (i_lo, i_hi)
+    else:
+        any_h, all_h, extremes = bool(hvalid.any()), bool(hvalid.all()), None
+    if not any_h:
         return empty()
     W, H = reader.width, reader.height
-    all_h = bool(hvalid.all())
     use_native = native.supports(reader.dtype, reader.count)
-    fit = None if config.exact else fit_lattice(model, g, h, hvalid, config.max_error_px, h_offset=h_offset)
+    fit = None if config.exact else fit_lattice(model, g, h, hvalid, config.max_error_px, h_offset=h_offset,
+                                                extremes=extremes)
     if fit is not None:
         lat = fit.lattice
         method, err, at, points = "lattice", fit.error_px, fit.error_at, fit.model_points
@@ -159,13 +165,12 @@ def ortho_tile(model, reader, heights, tile, config: OrthoConfig, nodata: float,
             return empty(method, err, at, points)
         window = _window(cmin, cmax, rmin, rmax, kernel, 1)
         c0, r0 = window[0], window[1]
-        t32 = normalized_heights(lat, h, hvalid, all_h, h_offset)
         if use_native:
             data, svalid = reader.read(*window)
-            out, valid = native.sample_lattice(data, svalid, window, (W, H), lat, t32, hvalid, kernel, nodata,
-                                               all_heights=all_h)
+            out, valid = native.sample_lattice(data, svalid, window, (W, H), lat, h, h_offset, hvalid, kernel,
+                                               nodata, all_heights=all_h)
             return TileResult(tile.row_off, tile.col_off, out, valid, method, err, at, points, window)
-        u, v = lat.pixels(t32, (c0 + 0.5, r0 + 0.5))
+        u, v = lat.pixels(normalized_heights(lat, h, hvalid, all_h, h_offset), (c0 + 0.5, r0 + 0.5))
         if inside_all:
             inside = None
         elif geom_inside:

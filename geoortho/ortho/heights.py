@@ -14,6 +14,7 @@ import numpy as np
 import rasterio
 from rasterio.windows import Window
 
+from . import native
 from ..dem import DEM, ConstantHeight
 
 
@@ -130,7 +131,7 @@ class _Separable:
 
     def __call__(self, g):
         """Ellipsoidal heights (float64, NaN where missing) and validity at the pixel centres of ``g``."""
-        h32, href, valid = self.relative(g)
+        h32, href, valid, _ = self.relative_stats(g)
         h = h32.astype(np.float64)
         h += href
         h[~valid] = np.nan
@@ -142,6 +143,11 @@ class _Separable:
         The row pass (the only one over every pixel) runs in float32 on heights relative to the tile's mean, so it
         keeps about 4e-6 m over a 100 m relief.
         """
+        return self.relative_stats(g)[:3]
+
+    def relative_stats(self, g):
+        """:meth:`relative` and ``stats``: ``(n_valid, i_lo, i_hi)`` (the flat indexes of the lowest and highest
+        valid heights, found by the C row pass) or None."""
         dem = self.dem
         s = dem._sources[0]
         inv = ~s.transform
@@ -155,7 +161,7 @@ class _Separable:
         h = np.zeros(g.shape, dtype=np.float32)
         valid = np.zeros(g.shape, dtype=bool)
         if not (in_c.any() and in_r.any()):
-            return h, 0.0, valid
+            return h, 0.0, valid, None
         csel = [c[in_c] for c in ci]
         rsel = [r[in_r] for r in ri]
         c0, c1 = int(min(c.min() for c in csel)), int(max(c.max() for c in csel))
@@ -186,17 +192,24 @@ class _Separable:
             acc_c[~ok_c] = 0.0
         acc_c = acc_c.astype(np.float32)
         # along rows: the tile's rows
-        if len(rsel) == 2:
+        stats = None
+        if native.AVAILABLE:
+            a = rsel[0] - r0
+            g = np.zeros(a.size, dtype=np.float32) if len(rsel) == 1 else \
+                np.where(rsel[1] != rsel[0], wr[1][in_r], 0.0).astype(np.float32)
+            acc, ok, stats = native.lerp_rows(acc_c, ok_c, a, g)
+        elif len(rsel) == 2:
             acc, ok = _lerp_rows(acc_c, ok_c, rsel[0] - r0, rsel[1] - r0, wr[1][in_r])
         else:  # nearest: one row gather
             acc = acc_c[rsel[0] - r0]
             ok = None if ok_c is None else ok_c[rsel[0] - r0]
-        if ok is None:
-            ok = np.ones(acc.shape, dtype=bool)
-        elif not ok.all():
-            acc *= ok  # 0 where missing (acc is finite: DEM holes were zeroed)
+        if stats is None:
+            if ok is None:
+                ok = np.ones(acc.shape, dtype=bool)
+            elif not ok.all():
+                acc *= ok  # 0 where missing (acc is finite: DEM holes were zeroed)
         if in_r.all() and in_c.all():
-            return acc, href, ok
+            return acc, href, ok, stats
         h[np.ix_(in_r, in_c)] = acc
         valid[np.ix_(in_r, in_c)] = ok
-        return h, href, valid
+        return h, href, valid, None

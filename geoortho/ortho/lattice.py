@@ -260,7 +260,8 @@ class LatticeFit:
     model_points: int
 
 
-def fit_lattice(model, grid, h, valid, max_error_px: float, *, start_step: int | None = None, h_offset=0.0):
+def fit_lattice(model, grid, h, valid, max_error_px: float, *, start_step: int | None = None, h_offset=0.0,
+                extremes=None):
     """The coarsest lattice whose checked error is below ``max_error_px / 2``; None when none is found.
 
     Parameters
@@ -276,6 +277,8 @@ def fit_lattice(model, grid, h, valid, max_error_px: float, *, start_step: int |
         Bound on the position error in source pixels (> 0).
     h_offset : float
         Added to ``h`` to give ellipsoidal heights.
+    extremes : (int, int), optional
+        Flat indexes of the lowest and highest valid heights, when the caller knows them.
 
     Returns
     -------
@@ -284,7 +287,9 @@ def fit_lattice(model, grid, h, valid, max_error_px: float, *, start_step: int |
         degree above 7): the caller then evaluates the model exactly.
     """
     rows, cols = grid.shape
-    if valid.all():
+    if extremes is not None:
+        i_lo, i_hi = int(extremes[0]), int(extremes[1])
+    elif valid.all():
         i_lo, i_hi = int(h.argmin()), int(h.argmax())
     else:
         i_lo, i_hi = int(np.where(valid, h, np.inf).argmin()), int(np.where(valid, h, -np.inf).argmax())

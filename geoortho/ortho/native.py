@@ -53,7 +53,7 @@ def _hvalid(hvalid, all_valid):
     return np.ascontiguousarray(hvalid, dtype=bool).view(np.uint8)
 
 
-def sample_lattice(data, svalid, window, image_size, lat, t32, hvalid, kernel, nodata, *, all_heights=False):
+def sample_lattice(data, svalid, window, image_size, lat, h, h_offset, hvalid, kernel, nodata, *, all_heights=False):
     """Resample a source window at the lattice's positions.
 
     Parameters
@@ -66,13 +66,16 @@ def sample_lattice(data, svalid, window, image_size, lat, t32, hvalid, kernel, n
     image_size : (width, height)
         Positions outside the image are invalid.
     lat : geoortho.ortho.lattice.Lattice
-    t32 : ndarray of float32 (tile rows, tile cols)
-        Normalized heights of the pixels (:func:`geoortho.ortho.lattice.normalized_heights`).
+    h : ndarray of float32 (tile rows, tile cols)
+        Heights of the pixels minus ``h_offset`` (ellipsoidal metres).
+    h_offset : float
     hvalid : ndarray of bool
         Pixels with a height; the others are invalid.
     kernel : str
     nodata : float
         Written where the output is not valid.
+    all_heights : bool
+        True when every pixel has a height (``hvalid`` is then not read).
 
     Returns
     -------
@@ -84,9 +87,42 @@ def sample_lattice(data, svalid, window, image_size, lat, t32, hvalid, kernel, n
     coef = np.stack([lat.ccol, lat.crow])  # (2, degree + 1, ny, nx), relative to lat.ref
     coef[0, 0] += lat.ref[0] - 0.5 - c0
     coef[1, 0] += lat.ref[1] - 0.5 - r0
-    t = np.ascontiguousarray(t32, dtype=np.float32)
-    _native.sample_lattice(*head, _hvalid(hvalid, all_heights), t, coef, lat.step, lat.degree, lat.ny, lat.nx)
+    h = np.ascontiguousarray(h, dtype=np.float32)
+    inv_hr = 1.0 / lat.hr if lat.hr > 0 else 0.0  # t = 0 on a flat tile, as lattice.normalized_heights
+    _native.sample_lattice(*head, _hvalid(hvalid, all_heights), h, lat.hc - h_offset, inv_hr, coef, lat.step,
+                           lat.degree, lat.ny, lat.nx)
     return out, valid
+
+
+def lerp_rows(rows, ok_rows, a, g):
+    """The separable DEM sampler's row pass (see ``heights._lerp_rows``) and the extremes of its result.
+
+    Parameters
+    ----------
+    rows : ndarray of float32 (n, cols)
+        DEM rows already interpolated to the tile's columns.
+    ok_rows : ndarray of bool (n, cols) or None
+    a : ndarray of int (R,)
+        Row of ``rows`` above each output row.
+    g : ndarray of float32 (R,)
+        Weight of row ``a + 1`` (0: row ``a`` alone).
+
+    Returns
+    -------
+    h : ndarray of float32 (R, cols), 0 where not valid
+    valid : ndarray of bool (R, cols)
+    stats : (n_valid, i_lo, i_hi)
+        Flat indexes of the lowest and highest valid heights (-1 when none is valid).
+    """
+    rows = np.ascontiguousarray(rows, dtype=np.float32)
+    n, cols = rows.shape
+    ok = None if ok_rows is None else np.ascontiguousarray(ok_rows, dtype=bool).view(np.uint8)
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    g = np.ascontiguousarray(g, dtype=np.float32)
+    h = np.empty((a.size, cols), dtype=np.float32)
+    valid = np.empty((a.size, cols), dtype=bool)
+    stats = _native.lerp_rows(rows, ok, n, cols, a, g, a.size, h, valid.view(np.uint8))
+    return h, valid, stats
 
 
 def sample_positions(data, svalid, window, image_size, col, row, hvalid, kernel, nodata):
@@ -101,4 +137,4 @@ def sample_positions(data, svalid, window, image_size, col, row, hvalid, kernel,
     return out, valid
 
 
-__all__ = ["AVAILABLE", "BUILT", "sample_lattice", "sample_positions", "supports"]
+__all__ = ["AVAILABLE", "BUILT", "lerp_rows", "sample_lattice", "sample_positions", "supports"]
