@@ -18,6 +18,9 @@ Run (quick mode: ``--k 1 4``)::
     .venv/bin/python benchmarks/ortho.py --k 1 4         # quick
     .venv/bin/python benchmarks/ortho.py --k 8 --repeat 3 --tools geoortho gdalwarp   # medians of 3 runs
 
+``geoortho-numpy`` is geoortho with its C per-pixel loop switched off (``GEOORTHO_NATIVE=0``): the numpy reference
+path, measured in the same run.
+
 Peers: ``gdalwarp`` (Debian gdal-bin; run as is and with ``-multi -wo NUM_THREADS=ALL_CPUS``) and Orthority's
 ``oty rpc`` from a separate virtual environment (``--oty /tmp/oty-venv/bin/oty``; ``python -m venv /tmp/oty-venv &&
 /tmp/oty-venv/bin/pip install orthority``). A missing peer is skipped with a note.
@@ -213,7 +216,10 @@ def main(argv=None):
     ap.add_argument("--k", type=int, nargs="+", default=[1, 4, 8])
     ap.add_argument("--workdir", default="/tmp/geoortho-bench-ortho")
     ap.add_argument("--oty", default="/tmp/oty-venv/bin/oty")
-    ap.add_argument("--tools", nargs="+", default=["geoortho", "gdalwarp", "gdalwarp-multi", "orthority"])
+    ap.add_argument("--tools", nargs="+", default=["geoortho", "geoortho-numpy", "gdalwarp", "gdalwarp-multi",
+                                                   "orthority"],
+                    help="geoortho, geoortho-numpy (its numpy path: GEOORTHO_NATIVE=0), gdalwarp, gdalwarp-multi, "
+                         "orthority")
     ap.add_argument("--json", default=None, help="Also write the results as JSON here.")
     ap.add_argument("--repeat", type=int, default=1,
                     help="Runs per tool and K; the medians of wall, CPU and peak memory are printed (default 1).")
@@ -248,10 +254,12 @@ def main(argv=None):
             engine = float("nan")
             out = work / f"{tool}_k{k}.tif"
             cout = work / f"{tool}_coord_k{k}.tif"
-            if tool == "geoortho":
-                dt, rss, cpu, engine = repeated(args.repeat, lambda: (*run(geoortho_cmd(src, out, dsm, grid)),
+            if tool.startswith("geoortho"):
+                # geoortho-numpy: the same engine with its C loop switched off (the numpy reference path)
+                env = dict(os.environ, GEOORTHO_NATIVE="0") if tool == "geoortho-numpy" else None
+                dt, rss, cpu, engine = repeated(args.repeat, lambda: (*run(geoortho_cmd(src, out, dsm, grid), env),
                                                                      engine_seconds(run.last_stderr)))
-                run(geoortho_cmd(coord, cout, dsm, sub))
+                run(geoortho_cmd(coord, cout, dsm, sub), env)
                 out_mpx = mpx
             elif tool.startswith("gdalwarp"):
                 multi = tool == "gdalwarp-multi"
@@ -286,7 +294,8 @@ def main(argv=None):
                 if r["k"] == k and r["tool"] != "geoortho":
                     me = mine[0]
                     print(f"  geoortho / {r['tool']}: {me['mpx_per_s'] / r['mpx_per_s']:.1f}x wall-clock throughput "
-                          f"(in-run {r['seconds'] / me['in_run_seconds']:.1f}x), "
+                          # a peer's in-run time is its wall time, except geoortho-numpy's (both without start-up)
+                          f"(in-run {(r['in_run_seconds'] if r['in_run_seconds'] == r['in_run_seconds'] else r['seconds']) / me['in_run_seconds']:.1f}x), "
                           f"{me['mpx_per_cpu_s'] / r['mpx_per_cpu_s']:.1f}x per CPU second")
             print(f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: wall-clock figures are only "
                   f"comparable within one run)")
