@@ -8,6 +8,7 @@ values that land within float32's error of .5).
 
 from __future__ import annotations
 
+import os
 import shutil
 import sysconfig
 
@@ -24,6 +25,8 @@ def test_the_extension_is_built_where_a_compiler_exists():
     cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
     if not (shutil.which(cc) or shutil.which("gcc") or shutil.which("cc")):
         pytest.skip("no C compiler: the engine runs its numpy path")
+    if not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")):
+        pytest.skip("no Python headers (python3-dev): the engine runs its numpy path")
     assert native.BUILT, "geoortho.ortho._native did not build (pip install -e . prints the compiler's error)"
 
 
