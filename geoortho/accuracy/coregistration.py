@@ -3,38 +3,51 @@
 In each window (``window`` x ``window`` pixels, every ``step`` pixels) the shift of ortho B against ortho A is
 measured in two stages:
 
-1. **Phase correlation** (``cv2.phaseCorrelate``, Hann window) gives a start and its peak response. It is robust to
-   shifts of several pixels but its sub-pixel estimate is biased towards whole pixels (a true 0.71 px reads about
-   0.5 px on fine texture), so it is only the start.
-2. **Least-squares matching** (LSM; Gruen 1985): ``A(x) = g B(x + d) + o`` solved for the shift ``d`` and a gain and
-   offset by Gauss-Newton, B resampled by cubic B-spline interpolation (``scipy.ndimage.map_coordinates``, exact at
-   any sub-pixel position). It is unbiased to a few thousandths of a pixel on band-limited texture and gives the
-   measurement's own a-posteriori precision ``sigma0^2 (J^T J)^-1``.
+1. **Phase correlation** (``cv2.phaseCorrelate``, Hann window, invalid pixels set to the window's mean) gives the
+   start. It finds shifts up to half a window, but its sub-pixel peak is biased towards whole pixels (on texture as
+   sharp as a 0.5 m Pleiades ortho a true 0.71 px reads about 0.5 px) and it is noisy (on the Pleiades pair it differs
+   from the estimate below by 0.09 px rms per axis, where that estimate's own standard error is 0.04 px), so it is
+   only the start.
+2. **Least-squares matching** (LSM; Lucas-Kanade with A's gradients): ``A(x) = g B(x + d) + o`` solved for the
+   shift ``d``, a gain ``g`` and an offset ``o`` by Gauss-Newton, B resampled by cubic B-spline interpolation
+   (``scipy.ndimage``, exact at any sub-pixel position, no 1/32 px quantization as in ``cv2.remap``). Only samples
+   valid in A whose 2 x 2 interpolation neighbours in B are valid enter the fit; B's invalid pixels are filled
+   (Gaussian-weighted mean of valid neighbours) only for the spline coefficients. It recovers an exact synthetic
+   shift to a few thousandths of a pixel.
+
+**Precision.** Each window's standard error is ``sigma0^2 (J^T J)^-1`` of the fit, inflated for residuals correlated
+between neighbouring pixels by ``(1 + rho) / (1 - rho)`` per axis (rho the residuals' lag-1 correlation along rows
+and along columns: the effective sample size of an AR(1) model). Without the inflation the standard errors of the
+Pleiades pair are 3.5 times too small; with it their median (0.037 px) equals the scatter of the differences between
+non-overlapping neighbouring windows divided by sqrt(2) (0.038 and 0.040 px), an upper bound of the noise.
+``sigma_px`` is the major semi-axis of the error ellipse.
 
 Conventions: arrays are ``(rows, cols)``; shifts are ``(dx, dy)`` in ortho pixels, x (columns, east on a north-up
-grid) first; ``d`` is the position in B of what A shows at ``x`` (``B(x + d) = A(x)``: B's content is displaced by
-``+d``; the sign of ``cv2.phaseCorrelate(A, B)``). Window positions are pixel centres in GDAL's convention (the
-centre of the first pixel is (0.5, 0.5)).
+grid) first; ``d`` is where B shows what A shows at ``x`` (``B(x + d) = A(x)``: B's content is displaced by ``+d``;
+the sign of ``cv2.phaseCorrelate(A, B)``). Window centres are given in GDAL's pixel convention (the centre of the
+first pixel is (0.5, 0.5), so a window of rows/cols ``[r, r + w)`` is centred at ``r + w / 2``).
 
 Screening, in this order (a window gets the first reason that applies; ``reason == ""`` is kept):
 
 ``mask``
-    the window (and B's interpolation margin around it) is not entirely valid in both orthos;
+    less than ``min_valid`` of the window is valid in both orthos, or fewer than a quarter of its samples are usable
+    (valid in A with valid B pixels around their shifted position);
 ``flat``
-    no texture to match (a constant window, or a singular normal matrix);
+    no texture at all (a constant window);
 ``diverged``
-    LSM did not converge, or ended more than ``max_jump_px`` away from the phase-correlation peak (the two
-    estimators disagree about which peak this is);
+    LSM did not converge (or its fit was singular), or ended more than ``max_jump_px`` from the phase-correlation
+    peak (the two estimators disagree about which peak this is);
 ``ncc``
-    the normalised cross-correlation of A and the aligned B is below ``min_ncc``: the two windows do not show the
-    same thing (occlusions, moving objects, changes), so a translation does not describe them;
+    the correlation of A and the aligned B is below ``min_ncc``: the two windows do not show the same thing
+    (occlusions, moving objects, changes), so a translation does not describe them;
 ``precision``
-    the major semi-axis of the shift's standard error ellipse exceeds ``max_sigma_px``: too little texture for the
-    noise to pin the shift down.
+    ``sigma_px`` exceeds ``max_sigma_px``: too little texture for the noise to pin the shift down.
 
-The defaults (``min_ncc=0.7``, ``max_sigma_px=0.05``) follow from what the measurement is for: to test a shift
-criterion of a few tenths of a pixel, a window's own noise must stay well below it (3 sigma = 0.15 px, half of a
-0.3 px criterion), and the measurement model must hold.
+The defaults follow from what the measurement is for, not from its outcome. To test a criterion of a few tenths of
+a pixel on every window, a window's own noise must stay well below it: the largest of a few hundred Rayleigh-
+distributed noise lengths is about 3.4 sigma, so ``max_sigma_px = 0.05`` keeps it under half of a 0.3 px criterion.
+``min_valid = 0.8`` asks for most of a window (a DSM rasterised from a point cloud has holes of one pixel everywhere,
+so "entirely valid" would leave no window), ``min_ncc = 0.7`` for the same scene in both.
 """
 
 from __future__ import annotations
@@ -66,7 +79,8 @@ class CoregistrationReport:
     ncc : ndarray (n,)
         Normalised cross-correlation of A and the aligned B.
     response : ndarray (n,)
-        Phase-correlation peak response (0..1).
+        The phase-correlation peak response (``cv2.phaseCorrelate``'s; reported, not screened on: it describes the
+        start, the standard error describes the measurement).
     pc_dx, pc_dy : ndarray (n,)
         The phase-correlation start, pixels.
     used : ndarray (n,)
@@ -234,7 +248,7 @@ def _lsm(a_win, a_ok, gx, gy, coef_b, valid_b, ys, xs, d0, *, max_iterations, to
     use = a_ok & _valid_2x2(valid_b, ys + d[1], xs + d[0])
     converged = False
     p = normal = jac = target = None
-    for it in range(max_iterations):
+    for _ in range(max_iterations):
         n_used = int(use.sum())
         if n_used < 16:
             return d, None, math.nan, n_used, False
@@ -318,6 +332,8 @@ def coregistration(ortho_a, ortho_b, window: int = 64, *, step: int | None = Non
         Window spacing, pixels (default ``window // 2``: half-overlapping windows).
     valid_a, valid_b : ndarray of bool (rows, cols), optional
         Validity masks (True valid), e.g. the orthos' mask bands.
+    min_valid : float
+        Screen out windows with less than this fraction of pixels valid in both orthos.
     min_ncc : float
         Screen out windows whose normalised cross-correlation after alignment is below this.
     max_sigma_px : float
@@ -353,6 +369,8 @@ def coregistration(ortho_a, ortho_b, window: int = 64, *, step: int | None = Non
         raise ConfigError(f"step must be at least 1 px, got {step}", field="step")
     if window > min(a.shape):
         raise ConfigError(f"window {window} px is larger than the orthos {a.shape}", field="window")
+    if not (0 < min_valid <= 1):
+        raise ConfigError(f"min_valid must be within (0, 1], got {min_valid}", field="min_valid")
     if not (0 <= min_ncc <= 1):
         raise ConfigError(f"min_ncc must be within [0, 1], got {min_ncc}", field="min_ncc")
     for name, v in (("max_sigma_px", max_sigma_px), ("max_jump_px", max_jump_px)):
@@ -410,9 +428,9 @@ def coregistration(ortho_a, ortho_b, window: int = 64, *, step: int | None = Non
     return CoregistrationReport(
         col=cen_c, row=cen_r, dx=out["dx"], dy=out["dy"], sigma_px=out["sigma"], ncc=out["ncc"],
         response=out["resp"], pc_dx=out["pcx"], pc_dy=out["pcy"], used=out["used"], reason=reason.astype(str),
-        window=window,
-        step=step, pixel_size_m=pixel_size_m,
-        settings={"min_valid": min_valid, "min_ncc": min_ncc, "max_sigma_px": max_sigma_px, "max_jump_px": max_jump_px,
+        window=window, step=step, pixel_size_m=pixel_size_m,
+        settings={"min_valid": min_valid, "min_ncc": min_ncc, "max_sigma_px": max_sigma_px,
+                  "max_jump_px": max_jump_px,
                   "estimator": "phase correlation start, least-squares matching (shift, gain, offset), cubic spline"},
     )
 
