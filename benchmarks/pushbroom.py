@@ -28,6 +28,7 @@ from geoortho.rpc import fit_rpc, project
 from geoortho.rpc_segments import fit_rpc_segments
 from geoortho_pushbroom import Corrections, open_pushbroom
 from geoortho_pushbroom.synthetic import synthetic_pushbroom
+from geoortho_rpc import RPCModel
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("GEOORTHO_TEST_DATA", ROOT.parent / "shared" / "data"))
@@ -86,15 +87,18 @@ def main(argv=None):
             sm = seg.model()
             sm.ground_to_image(lon[:10], lat[:10], h[:10])  # the segment locator is fitted on first use
             t_s = _median_time(lambda: sm.ground_to_image(lon, lat, h), args.repeat)
-            segmented.append((name, seg, t_fit, t_m, t_r, t_s))
+            one = RPCModel(rep.rpc, width=m.width, height=m.height)
+            t_1 = _median_time(lambda: one.ground_to_image(lon, lat, h), args.repeat)
+            segmented.append((name, seg, t_fit, t_m, t_1, t_s))
         else:
             print(f"{name:32s} {t_m:10.3f} {n / t_m:11.0f} {'-':>8s} {'-':>11s} {'-':>12s}")
-    print(f"\nsegmented RPC (0.01 px bound), the same points, through SegmentedRPCModel.ground_to_image")
+    print("\nsegmented RPC (0.01 px bound), the same points, through SegmentedRPCModel.ground_to_image; its peer is the"
+          " single RPC through RPCModel.ground_to_image (domain check and status included in both)")
     print(f"{'camera':32s} {'segments':>8s} {'fit s':>6s} {'seg s':>8s} {'pts/s':>11s} {'seg/rigorous':>12s} "
-          f"{'seg/1 RPC':>9s}  check max px")
-    for name, seg, t_fit, t_m, t_r, t_s in segmented:
+          f"{'1 RPC pts/s':>11s} {'seg/1 RPC':>9s}  check max px")
+    for name, seg, t_fit, t_m, t_1, t_s in segmented:
         print(f"{name:32s} {seg.n_segments:8d} {t_fit:6.1f} {t_s:8.3f} {n / t_s:11.0f} {t_m / t_s:12.1f} "
-              f"{t_r / t_s:9.2f}  {seg.check_max_px:.3g}")
+              f"{n / t_1:11.0f} {t_1 / t_s:9.2f}  {seg.check_max_px:.3g}")
 
 
 if __name__ == "__main__":
