@@ -57,6 +57,26 @@ def test_a_known_shift_is_recovered_in_every_window(pair):
     assert 0.3 < np.std(rep.dx - d[0]) / np.median(rep.sigma_px) < 3
 
 
+def test_the_precision_is_honest_when_the_noise_is_correlated():
+    """Noise correlated between neighbouring pixels (as after resampling) has fewer independent samples; the
+    standard errors are inflated for it, so they still describe the scatter of the errors."""
+    import cv2
+
+    rng = np.random.default_rng(11)
+    a0 = texture(448, seed=12)
+    d = (0.4, 0.15)
+
+    def noise():
+        return cv2.GaussianBlur(rng.normal(0, 30.0, a0.shape), (0, 0), 1.0)
+
+    rep = coregistration(a0 + noise(), shifted(a0, *d) + noise(), 64, step=64, max_sigma_px=np.inf)
+    assert rep.kept.all()
+    scatter = np.std(np.r_[rep.dx - d[0], rep.dy - d[1]])
+    per_axis = np.median(rep.sigma_px) / np.sqrt(1.3)  # sigma_px is the major semi-axis, a little above per axis
+    print(f"\ncorrelated noise: error scatter {scatter:.4f} px, stated per-axis sigma about {per_axis:.4f} px")
+    assert 0.6 < scatter / per_axis < 1.6
+
+
 def test_phase_correlation_alone_is_biased_and_the_least_squares_step_removes_it(pair):
     a, b, d = pair
     rep = coregistration(a, b, 64)

@@ -168,8 +168,8 @@ def test_the_pair_coregisters(pair, model1, dem, grid):
     assert 0.5 < -b["a0"] < 0.9 and abs(b["b0"]) < 0.3
     # windows: 462 of 64 px every 32 px; those below 80 % valid (20, at the edges and big holes) are not measured
     assert rep.screened["mask"] <= 25 and rep.screened["diverged"] == 0 and rep.screened["ncc"] == 0
-    assert s["n"] >= 250  # screened out otherwise: precision (low texture, shadows), see docs/accuracy.md
+    assert s["n"] >= 420  # the few others: standard error > 0.05 px (shadows beside the DSM's large holes)
     assert s["median_px"] <= 0.1 and s["p90_px"] <= 0.2 and s["p99_px"] <= 0.25
     assert s["max_px"] <= 0.3  # the criterion, in every window measured well enough to test it
-    assert e["n"] >= 430 and e["max_px"] <= 0.3  # and it holds even where the measurement is noisier
+    assert e["n"] >= 430 and e["max_px"] <= 0.3  # and in the imprecise ones too
     assert abs(s["mean_dx_px"]) < 0.05 and abs(s["mean_dy_px"]) < 0.05  # no relative shift left

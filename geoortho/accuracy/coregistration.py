@@ -4,10 +4,10 @@ In each window (``window`` x ``window`` pixels, every ``step`` pixels) the shift
 measured in two stages:
 
 1. **Phase correlation** (``cv2.phaseCorrelate``, Hann window, invalid pixels set to the window's mean) gives the
-   start. It finds shifts up to half a window, but its sub-pixel peak is biased towards whole pixels (on texture as
-   sharp as a 0.5 m Pleiades ortho a true 0.71 px reads about 0.5 px) and it is noisy (on the Pleiades pair it differs
-   from the estimate below by 0.09 px rms per axis, where that estimate's own standard error is 0.04 px), so it is
-   only the start.
+   start. It finds shifts up to half a window, but its sub-pixel peak is biased (on a synthetic texture as sharp as
+   a 0.5 m Pleiades ortho, exact shifts of 0.71 and 1.3 px read 0.66 and 1.09 px) and it is noisy (on the Pleiades
+   pair it differs from the estimate below by 0.09 px rms per axis, where that estimate's own standard error is
+   0.02 px), so it is only the start.
 2. **Least-squares matching** (LSM; Lucas-Kanade with A's gradients): ``A(x) = g B(x + d) + o`` solved for the
    shift ``d``, a gain ``g`` and an offset ``o`` by Gauss-Newton, B resampled by cubic B-spline interpolation
    (``scipy.ndimage``, exact at any sub-pixel position, no 1/32 px quantization as in ``cv2.remap``). Only samples
@@ -15,12 +15,13 @@ measured in two stages:
    (Gaussian-weighted mean of valid neighbours) only for the spline coefficients. It recovers an exact synthetic
    shift to a few thousandths of a pixel.
 
-**Precision.** Each window's standard error is ``sigma0^2 (J^T J)^-1`` of the fit, inflated for residuals correlated
-between neighbouring pixels by ``(1 + rho) / (1 - rho)`` per axis (rho the residuals' lag-1 correlation along rows
-and along columns: the effective sample size of an AR(1) model). Without the inflation the standard errors of the
-Pleiades pair are 3.5 times too small; with it their median (0.037 px) equals the scatter of the differences between
-non-overlapping neighbouring windows divided by sqrt(2) (0.038 and 0.040 px), an upper bound of the noise.
-``sigma_px`` is the major semi-axis of the error ellipse.
+**Precision.** Each window's standard error comes from the cluster-robust ("sandwich") covariance of the fit: the
+window is cut into 4 x 4 blocks, residuals may be correlated in any way within a block (as after resampling), blocks
+are independent. Taking every pixel as independent (the ordinary ``sigma0^2 (J^T J)^-1``) understates it 3 times on
+noise blurred by 1 px (tests) and 1.5 times on the Pleiades orthos. There the robust value (median 0.02 px) agrees
+with an independent check: the windows' shifts across the epipolar direction (where DSM errors cannot act) correlate
+with those of the SIFT/NCC tie points (r = 0.54), which puts their common, real part at 0.049 px rms and the
+windows' own noise at 0.02 px. ``sigma_px`` is the major semi-axis of the error ellipse.
 
 Conventions: arrays are ``(rows, cols)``; shifts are ``(dx, dy)`` in ortho pixels, x (columns, east on a north-up
 grid) first; ``d`` is where B shows what A shows at ``x`` (``B(x + d) = A(x)``: B's content is displaced by ``+d``;
@@ -277,29 +278,33 @@ def _lsm(a_win, a_ok, gx, gy, coef_b, valid_b, ys, xs, d0, *, max_iterations, to
     if not converged:
         return d, None, math.nan, int(use.sum()), False
     res = target - jac @ p
-    s2 = float(res @ res) / max(target.size - 4, 1) * _correlation_factor(res, use)
     try:
-        cov = s2 * np.linalg.inv(normal)[:2, :2]
+        cov = _sandwich(jac, res, use, normal)
     except np.linalg.LinAlgError:
         return d, None, math.nan, target.size, False
     ncc = float(np.corrcoef(target, jac[:, 2])[0, 1])
     return d, cov, ncc, target.size, True
 
 
-def _correlation_factor(res, use):
-    """Variance inflation for residuals correlated between neighbours: ``(1 + rho) / (1 - rho)`` per axis, rho the
-    lag-1 correlation of the residuals along rows and along columns (an AR(1) model's effective sample size)."""
-    img = np.full(use.shape, np.nan)
-    img[use] = res
-    f = 1.0
-    for x0, x1 in ((img[:, :-1], img[:, 1:]), (img[:-1, :], img[1:, :])):
-        ok = np.isfinite(x0) & np.isfinite(x1)
-        if ok.sum() < 16:
-            continue
-        u, v = x0[ok], x1[ok]
-        rho = float(np.clip((u @ v) / math.sqrt((u @ u) * (v @ v)), 0.0, 0.95)) if (u @ u) * (v @ v) > 0 else 0.0
-        f *= (1 + rho) / (1 - rho)
-    return f
+def _sandwich(jac, res, use, normal, blocks=4):
+    """Covariance of the shift, robust to residuals correlated between neighbouring pixels.
+
+    The cluster-robust sandwich ``(J^T J)^-1 (sum_b U_b U_b^T) (J^T J)^-1 G / (G - 1)``: the window is cut into
+    ``blocks`` x ``blocks`` clusters, ``U_b`` is the sum of the scores ``J_i r_i`` in cluster ``b`` and ``G`` the
+    number of clusters. Correlation within a cluster is allowed (of any form), clusters are taken as independent;
+    for white residuals it agrees with the ordinary ``sigma0^2 (J^T J)^-1``.
+    """
+    u = np.zeros(use.shape + (jac.shape[1],))
+    u[use] = jac * res[:, None]
+    h, w = use.shape
+    rb = np.minimum(np.arange(h) * blocks // h, blocks - 1)
+    cb = np.minimum(np.arange(w) * blocks // w, blocks - 1)
+    sums = np.zeros((blocks * blocks, jac.shape[1]))
+    np.add.at(sums, (rb[:, None] * blocks + cb[None, :]).ravel(), u.reshape(-1, jac.shape[1]))
+    g = int(np.count_nonzero(np.bincount((rb[:, None] * blocks + cb[None, :])[use], minlength=blocks * blocks)))
+    inv = np.linalg.inv(normal)
+    meat = sums.T @ sums * g / max(g - 1, 1)
+    return (inv @ meat @ inv)[:2, :2]
 
 
 def _spline(x, valid):
