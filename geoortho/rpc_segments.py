@@ -75,7 +75,8 @@ class SegmentedFit:
     height_range_m: tuple[float, float]
     max_error_px: float
     overlap_lines: float
-    #: Check maxima (pixels, worst segment) of every segment count tried, in order: ``{n_segments: max_px}``.
+    #: The segment counts tried, in order, with their worst check maximum (pixels): ``{n_segments: max_px}``. A
+    #: count that failed stopped at its first segment over the bound, whose maximum is given.
     tried: dict = field(default_factory=dict)
 
     @property
@@ -84,10 +85,12 @@ class SegmentedFit:
 
     @property
     def check_max_px(self) -> float:
+        """The largest check residual (pixels) over all segments."""
         return max(s.check_max_px for s in self.segments)
 
     @property
     def check_rms_px(self) -> float:
+        """The largest per-segment check rms (pixels)."""
         return max(s.check_rms_px for s in self.segments)
 
     @property

@@ -329,6 +329,8 @@ def test_cli_fit_writes_the_index(monkeypatch, capsys, tmp_path, camera_file):
     assert code == 0, err
     info = json.loads(text)
     assert info["model"] == "rpc_segments" and info["sniffed_by"] == ["rpc_segments"] and len(info["segments"]) == n
+    code, text, err = run(monkeypatch, capsys, ["rpc", "show", out])
+    one_line_error(code, err, "segs.json", f"holds {n} RPCs")
 
 
 def test_cli_default_and_single_rpc_outputs(monkeypatch, capsys, tmp_path):

@@ -136,6 +136,11 @@ def show(registry, model_path, sensor):
     """Print MODEL's RPC as GDAL RPC metadata keys (KEY=VALUE, full precision)."""
     model = registry.open_sensor(model_path, sensor=sensor)
     rpc = getattr(model, "rpc", None)
+    segments = getattr(model, "segments", None)
+    if rpc is None and segments is not None:
+        raise SensorModelError(f"a segmented model holds {len(segments)} RPCs, one per segment of rows: they are in "
+                               "the index's \"segments\" (or its .RPB files, 'geoortho rpc fit ... --rpb')",
+                               path=model_path)
     if rpc is None:
         raise SensorModelError(f"a {model.name} model has no RPC; fit one with 'geoortho rpc fit'", path=model_path)
     folded = model.folded() if hasattr(model, "folded") else rpc
