@@ -386,15 +386,19 @@ class PushbroomModel(SensorModel):
             x0 = g
         return x0
 
-    def _detector(self, row, lon, lat, h, xyz, params=None):
-        """(col, along-track offset in lines, in_front) of ground points if exposed at ``row``."""
-        t = self.timing.time(row)
+    def _camera_vectors(self, t, lon, lat, h, xyz, params=None):
+        """Look vectors, in the camera frame, of ground points seen at times ``t`` (the corrections applied)."""
         p, vel, m = self._pose(t, params=params)
         g = self._apparent_ground(lon, lat, h, xyz, p)
         look = g - p
         if self.corrections.aberration:
             look = corr_mod.aberrate(look, corr_mod.inertial_velocity(self.corrections, p, vel))
-        v = np.einsum("nji,nj->ni", m, look)
+        return np.einsum("nji,nj->ni", m, look)
+
+    def _detector(self, row, lon, lat, h, xyz, params=None):
+        """(col, along-track offset in lines, in_front) of ground points if exposed at ``row``."""
+        t = self.timing.time(row)
+        v = self._camera_vectors(t, lon, lat, h, xyz, params)
         col, line = self.camera.project(v)
         return col, line, self.camera.in_front(v), t
 

@@ -127,12 +127,7 @@ class PushFrameModel(PushbroomModel):
         H = self.framing.height_lines
         for k in range(self.framing.count):
             t = np.full(n, float(self.framing.time_of_framelet(k)))
-            p, vel, m = self._pose(t, params=params)
-            g = self._apparent_ground(lon, lat, h, xyz, p)
-            look = g - p
-            if self.corrections.aberration:
-                look = corr_mod.aberrate(look, corr_mod.inertial_velocity(self.corrections, p, vel))
-            v = np.einsum("nji,nj->ni", m, look)
+            v = self._camera_vectors(t, lon, lat, h, xyz, params)
             col, det_line = self.camera.project(v)
             row, fl = self.framing.image_line(k, det_line)
             front = self.camera.in_front(v)
