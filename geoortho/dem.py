@@ -55,10 +55,14 @@ def _horizontal(crs: pyproj.CRS) -> pyproj.CRS:
 
 
 def vertical_from_crs(crs: pyproj.CRS) -> str | None:
-    """'ellipsoid' or 'geoid' when a CRS says what its heights are, else None."""
+    """'ellipsoid' or 'geoid' when a CRS says what its heights are, else None.
+
+    A compound CRS has a vertical (gravity-related) part: 'geoid'. A 3-D geographic or 3-D projected CRS has
+    ellipsoidal heights as its third axis (ISO 19111): 'ellipsoid'. A 2-D CRS says nothing.
+    """
     if crs.is_compound:
         return "geoid"
-    if crs.is_geographic and len(crs.axis_info) == 3:
+    if (crs.is_geographic or crs.is_projected) and len(crs.axis_info) == 3:
         return "ellipsoid"
     return None
 

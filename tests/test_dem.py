@@ -225,3 +225,15 @@ def test_vrt_mosaic_of_two_rasters(tmp_path):
     dem = DEM(tmp_path / "m.vrt", vertical="ellipsoid")
     h, ok = dem.heights_xy([5.0, 15.0, 9.5, 10.0], [5.0, 5.0, 5.0, 5.0], "EPSG:32631")
     assert ok.all() and h.tolist() == [1.0, 2.0, 1.0, 1.5]
+
+
+def test_vertical_reference_read_from_the_crs():
+    import pyproj
+
+    from geoortho.dem import vertical_from_crs
+
+    assert vertical_from_crs(pyproj.CRS("EPSG:4979")) == "ellipsoid"  # WGS 84 3-D geographic
+    assert vertical_from_crs(pyproj.CRS("EPSG:32740").to_3d()) == "ellipsoid"  # UTM 40S + ellipsoidal height
+    assert vertical_from_crs(pyproj.CRS("EPSG:9518")) == "geoid"  # WGS 84 + EGM2008 height (compound)
+    assert vertical_from_crs(pyproj.CRS("EPSG:32740")) is None
+    assert vertical_from_crs(pyproj.CRS("EPSG:4326")) is None
