@@ -2,7 +2,8 @@
 
 * geometric error with the coordinate image (fast path <= 0.01 px, exact path <= 0.001 px);
 * agreement with ``gdalwarp -rpc -to RPC_DEM=dsm_s2p.tif -r bilinear`` on the same grid (Debian gdal-bin);
-* co-registration of the orthos of img_01 and img_02 (phase correlation in windows).
+* co-registration of the orthos of img_01 and img_02 after the block adjustment's shift of img_02's RPC
+  (:func:`geoortho.accuracy.coregistration`: least-squares matching in windows, with standard errors).
 """
 
 from __future__ import annotations
