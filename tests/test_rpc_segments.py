@@ -385,18 +385,19 @@ def test_cli_ortho_through_an_image_sidecar(monkeypatch, capsys, tmp_path):
     assert code == 0, err
     assert geoortho.load_plugins().sniff(img) == ["rpc_segments"]
     out = tmp_path / "ortho.tif"
-    code, text, err = run(monkeypatch, capsys, ["ortho", img, "--height", 100, "-o", out, "--res", 20, "-q"])
+    code, text, err = run(monkeypatch, capsys, ["ortho", img, "--height", 100, "-o", out, "--res", 20, "-q",
+                                                "--max-error-px", 0])
     assert code == 0, err
     ref = tmp_path / "ref.tif"
     with rasterio.open(out) as a:
         got = a.read(1, masked=True)
         grid = GeoGrid(a.crs.to_wkt(), a.transform, (a.height, a.width))
-    orthorectify(rigorous, ref, height_m=100.0, grid=grid, image=img)
+    orthorectify(rigorous, ref, height_m=100.0, grid=grid, image=img, max_error_px=0)  # both exact: no lattice
     with rasterio.open(ref) as b:
         want = b.read(1, masked=True)
     both = ~got.mask & ~want.mask
     assert both.sum() > 0.5 * got.size
-    assert np.abs(got[both] - want[both]).max() < 0.1  # gradients of at most 7 per pixel, model within 0.01 px
+    assert np.abs(got[both] - want[both]).max() < 0.05  # gradients of at most 12 per pixel, model within 0.002 px
 
 
 def _camera(tmp_path, model):
