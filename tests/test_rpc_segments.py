@@ -9,6 +9,7 @@ import io
 import json
 import sys
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -181,6 +182,29 @@ class TestSegmentedContract(SensorModelContract):
     @pytest.fixture
     def antimeridian_model(self):
         return fit_rpc_segments(jittery(lon_deg=180.0, lat_deg=-17.0), BOUND, segments=7).model()
+
+
+def test_each_point_is_projected_by_the_segment_its_row_falls_in(seven_segments):
+    sm = seven_segments.model()
+    col, row, h = random_points(sm, 5000, 6)
+    starts = np.array([s.rows[0] for s in sm.segments[1:]])
+    near = np.concatenate([starts + d for d in (-0.5, -0.05, 0.05, 0.5)])  # where the locator's guess may be wrong
+    row[:near.size] = near
+    lon, lat = sm.image_to_ground(col, row, h)
+    k, c, r, ok = sm._choose(lon, lat, h)
+    assert ok.all()
+    np.testing.assert_array_equal(k, sm.segment_of_row(r))
+    np.testing.assert_array_equal(k, sm.segment_of_row(row))  # no point of these is on a boundary
+    assert np.hypot(c - col, r - row).max() < 1e-6
+    # a locator 30 rows off guesses the wrong segment near every boundary: the moves still find the right one
+    off = seven_segments.model()
+    loc = sm._locator()
+    off._locator_rpc = replace(loc, line_off=loc.line_off + 30.0)
+    _, r_loc = project(off._locator_rpc, lon, lat, h)
+    assert np.any(off.segment_of_row(r_loc) != k)
+    k2, c2, r2, _ = off._choose(lon, lat, h)
+    np.testing.assert_array_equal(k2, k)
+    np.testing.assert_allclose(r2, r, rtol=0, atol=1e-9)
 
 
 def test_round_trip_on_a_boundary_row():
