@@ -365,6 +365,12 @@ def test_cli_default_and_single_rpc_outputs(monkeypatch, capsys, tmp_path):
     assert code == 0, err
     assert "1 segment(s)" in text and "segment 0: rows 0..2000" in text
     assert open_rpc(tmp_path / "one.RPB").rpc is not None
+    # OUT.json alone keeps today's single RPC (as an index), even for a camera that would need segments
+    jit = tmp_path / "jitter.json"
+    write_geoortho_json(jittery(), jit)
+    code, text, err = run(monkeypatch, capsys, ["rpc", "fit", jit, "-o", tmp_path / "one.json"])
+    assert code == 0 and "1 segment(s)" in text and "does NOT meet 0.1 px" in text
+    assert "warning" in err and len(json.loads((tmp_path / "one.json").read_text())["segments"]) == 1
 
 
 def test_cli_errors(monkeypatch, capsys, tmp_path, camera_file):

@@ -7,7 +7,7 @@ small georeference-free (sparse) TIFF of the image's size, or as a text sidecar 
 rows until every segment reproduces MODEL to PX (:mod:`geoortho.rpc_segments`): a single RPC that meets the bound is
 written as before; several are written as a JSON index ``OUT.json`` (``"format": "geoortho-segmented-rpc"``,
 optionally with one ``.RPB`` per segment, ``--rpb``), and one residual line is printed per segment. An ``OUT.json``
-is always such an index. ``geoortho rpc show MODEL`` prints the RPC as the ``KEY=VALUE`` lines of GDAL's ``RPC``
+is always such an index (of one RPC without ``--max-error-px`` or ``--segments``). ``geoortho rpc show MODEL`` prints the RPC as the ``KEY=VALUE`` lines of GDAL's ``RPC``
 metadata domain (which geoortho reads back).
 """
 
@@ -99,7 +99,11 @@ def _fit_segments(model, model_path, sensor, output, heights, max_error_px, n_se
     from geoortho.rpc_segments import fit_rpc_segments
     from geoortho_rpc.writers import write_rpc_sidecar, write_rpc_tags, write_segmented_rpc
 
-    bound = 0.01 if max_error_px is None else max_error_px
+    if max_error_px is None and n_segments is None:
+        n_segments = 1  # OUT.json alone: today's single RPC (warned about above 0.1 px, as fit_rpc does), as an index
+        bound = 0.1
+    else:
+        bound = 0.01 if max_error_px is None else max_error_px
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FitWarning)
         result = fit_rpc_segments(model, bound, segments=n_segments, height_range_m=heights,
