@@ -278,8 +278,9 @@ class SegmentedRPCModel(SensorModel):
     the RPC of the segment holding the locator's row, and moves to the segment holding the projected row until the
     projection lies in its own segment (at most a few steps). Near a boundary two adjacent RPCs both apply (each
     was fitted across it by the overlap), so the answer is continuous there to within the fit's bound. Image to
-    ground localizes with the RPC of the segment holding the row. There are no adjustable parameters (the base
-    class defaults); :meth:`derivatives` gives the chosen RPC's analytic ground derivatives.
+    ground localizes with the RPC of the segment holding the row, so round trips are exact (1e-9 px) except for
+    rows within the fit's bound of a boundary, where they hold to that bound. There are no adjustable parameters
+    (the base class defaults); :meth:`derivatives` gives the chosen RPC's analytic ground derivatives.
     """
 
     name = "rpc_segments"
@@ -441,7 +442,9 @@ class SegmentedRPCModel(SensorModel):
 
     def describe(self):
         d = super().describe()
-        d["segments"] = [{"rows": list(s.rows), "check_max_px": s.check_max_px} for s in self.segments]
+        d["segments"] = [{"rows": list(s.rows),
+                          "check_max_px": s.check_max_px if math.isfinite(s.check_max_px) else None}
+                         for s in self.segments]
         d["max_error_px"] = self.max_error_px
         return d
 
