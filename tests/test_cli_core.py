@@ -11,7 +11,8 @@ from conftest import need
 
 
 def run(args, stdin=""):
-    return subprocess.run([sys.executable, "-c", "from geoortho.cli import main; main()", *args],
+    # the console script's own entry point (main, then a fast exit)
+    return subprocess.run([sys.executable, "-c", "from geoortho.cli import script_main; script_main()", *args],
                           input=stdin, capture_output=True, text=True)
 
 
@@ -22,6 +23,24 @@ def assert_one_line_error(r, *fragments):
     assert len(err.splitlines()) == 1, err
     for f in fragments:
         assert f in err, err
+
+
+def test_the_console_script_flushes_and_exits_with_the_command_s_code(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    exe = Path(sys.executable).with_name("geoortho")
+    exe = str(exe) if exe.exists() else shutil.which("geoortho")
+    if exe is None:
+        pytest.skip("the geoortho console script is not installed")
+    out = tmp_path / "plugins.txt"
+    with open(out, "w") as f:  # stdout to a file: flushed before the fast exit
+        r = subprocess.run([exe, "plugins"], stdout=f, stderr=subprocess.PIPE, text=True)
+    assert r.returncode == 0 and "rpc" in out.read_text()
+    r = subprocess.run([exe, "info", str(tmp_path / "missing.tif")], capture_output=True, text=True)
+    assert r.returncode == 2 and "missing.tif" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([exe, "info"], capture_output=True, text=True)  # click's usage error
+    assert r.returncode == 2 and "Missing argument" in r.stderr
 
 
 def test_help_lists_commands():

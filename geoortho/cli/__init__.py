@@ -68,8 +68,37 @@ def fail(message: str, code: int = 2):
     sys.exit(code)
 
 
+def script_main():
+    """The ``geoortho`` console script: :func:`main`, then a fast exit.
+
+    Every output is closed and renamed by the time a command returns, so the interpreter's teardown (freeing every
+    module and object, 50-90 ms after a large ortho) is skipped: atexit handlers run, the standard streams are
+    flushed, and the process ends with ``os._exit``. In-process callers use :func:`main`.
+    """
+    import atexit
+    import os
+
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            pass
+    os._exit(code)
+
+
 def main(argv=None):
-    """Entry point of the ``geoortho`` script."""
+    """Entry point of the ``geoortho`` script (see :func:`script_main`)."""
     import rasterio.errors
 
     try:

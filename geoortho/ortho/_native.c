@@ -182,9 +182,59 @@ DEFINE_ROW(u16, uint16_t, to_u16)
 DEFINE_ROW(i16, int16_t, to_i16)
 DEFINE_ROW(f32, float, to_f32)
 
+/* The common case spelled out: one band, bilinear, no source mask. Pixels whose four taps are inside the window
+   and whose position is inside the image are done here (positions >= 0, so truncation is floor; a convex
+   combination of unsigned values is >= 0, so adding 0.5 and truncating rounds half up); the others go to the general
+   row function one by one. Locals instead of the struct's fields let the compiler keep them in registers. */
+#define DEFINE_FAST_ROW(NAME, T, FASTCONV)                                                                         \
+static Py_ssize_t fast_row_##NAME(const Sampler *s, const double *u, const double *v, const uint8_t *hv,           \
+                                  Py_ssize_t p0, Py_ssize_t n)                                                     \
+{                                                                                                                  \
+    const T *restrict src = (const T *)s->src;                                                                     \
+    T *restrict out = (T *)s->out + p0;                                                                            \
+    uint8_t *restrict valid = s->valid + p0;                                                                       \
+    const uint8_t *hvp = hv ? hv + p0 : NULL;                                                                      \
+    const Py_ssize_t wc = s->wc;                                                                                   \
+    const double umin = s->umin > 0.0 ? s->umin : 0.0, vmin = s->vmin > 0.0 ? s->vmin : 0.0;                       \
+    const double umax = s->umax < (double)(s->wc - 1) ? s->umax : (double)(s->wc - 1);                             \
+    const double vmax = s->vmax < (double)(s->wr - 1) ? s->vmax : (double)(s->wr - 1);                             \
+    Py_ssize_t nvalid = 0;                                                                                         \
+    for (Py_ssize_t i = 0; i < n; i++) {                                                                           \
+        const double x = u[i], y = v[i];                                                                           \
+        if ((!hvp || hvp[i]) && x >= umin && x < umax && y >= vmin && y < vmax) {                                  \
+            const Py_ssize_t ix = (Py_ssize_t)x, iy = (Py_ssize_t)y;                                               \
+            const double fx = x - (double)ix, fy = y - (double)iy;                                                 \
+            const T *sb = src + iy * wc + ix;                                                                      \
+            const double a = sb[0], c = sb[1], d = sb[wc], e = sb[wc + 1];                                         \
+            const double top = a + fx * (c - a), bot = d + fx * (e - d);                                           \
+            out[i] = FASTCONV(top + fy * (bot - top));                                                             \
+            valid[i] = 1;                                                                                          \
+            nvalid++;                                                                                              \
+        } else {                                                                                                   \
+            nvalid += row_##NAME(s, u + i, v + i, hv, p0 + i, 1);                                                  \
+        }                                                                                                          \
+    }                                                                                                              \
+    return nvalid;                                                                                                 \
+}
+
+#define CONV_U8(x) ((uint8_t)((x) + 0.5))
+#define CONV_U16(x) ((uint16_t)((x) + 0.5))
+DEFINE_FAST_ROW(u8, uint8_t, CONV_U8)
+DEFINE_FAST_ROW(u16, uint16_t, CONV_U16)
+DEFINE_FAST_ROW(i16, int16_t, to_i16)
+DEFINE_FAST_ROW(f32, float, to_f32)
+
 static Py_ssize_t sample_row(const Sampler *s, const double *u, const double *v, const uint8_t *hv, Py_ssize_t p0,
                              Py_ssize_t n)
 {
+    if (s->kernel == 1 && !s->svalid && s->bands == 1) {
+        switch (s->dtype) {
+        case 0: return fast_row_u8(s, u, v, hv, p0, n);
+        case 1: return fast_row_u16(s, u, v, hv, p0, n);
+        case 2: return fast_row_i16(s, u, v, hv, p0, n);
+        default: return fast_row_f32(s, u, v, hv, p0, n);
+        }
+    }
     switch (s->dtype) {
     case 0: return row_u8(s, u, v, hv, p0, n);
     case 1: return row_u16(s, u, v, hv, p0, n);
@@ -344,6 +394,18 @@ static PyObject *sample_lattice(PyObject *self, PyObject *args)
                     rc[2 * j + 1] = rc[2 * j + 2] - rc[2 * j];
             }
             double *ur = rowuv, *vr = rowuv + cols;
+            if (degree == 1) { /* the common case, spelled out */
+                const double *a0 = rowc, *a1 = rowc + nx * 2, *b0 = rowc + 2 * nx * 2, *b1 = rowc + 3 * nx * 2;
+                const float *tr = t + r * cols;
+                for (Py_ssize_t c = 0; c < cols; c++) {
+                    const double tt = ((double)tr[c] - hc) * inv_hr, f = fx[c];
+                    const Py_ssize_t j2 = 2 * jx[c];
+                    ur[c] = (a0[j2] + f * a0[j2 + 1]) + tt * (a1[j2] + f * a1[j2 + 1]);
+                    vr[c] = (b0[j2] + f * b0[j2 + 1]) + tt * (b1[j2] + f * b1[j2 + 1]);
+                }
+                nvalid += sample_row(&s, ur, vr, hv, r * cols, cols);
+                continue;
+            }
             for (Py_ssize_t c = 0; c < cols; c++) {
                 const double tt = ((double)t[r * cols + c] - hc) * inv_hr, f = fx[c];
                 const Py_ssize_t j2 = 2 * jx[c];

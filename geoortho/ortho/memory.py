@@ -21,7 +21,10 @@ def keep_freed_memory():
 
         if not sys.platform.startswith("linux"):
             return
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        try:
+            libc = ctypes.CDLL("libc.so.6")  # glibc's soname; find_library would fork ldconfig to find it
+        except OSError:
+            libc = ctypes.CDLL(ctypes.util.find_library("c"))
         m_trim_threshold, m_mmap_threshold = -1, -3
         libc.mallopt(m_mmap_threshold, 64 << 20)
         libc.mallopt(m_trim_threshold, 256 << 20)
