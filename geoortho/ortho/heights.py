@@ -194,10 +194,11 @@ class _Separable:
         # along rows: the tile's rows
         stats = None
         if native.AVAILABLE:
-            a = rsel[0] - r0
-            g = np.zeros(a.size, dtype=np.float32) if len(rsel) == 1 else \
+            above = rsel[0] - r0
+            # weight of the DEM row below (0 for nearest, and where both taps are the same clipped row)
+            w_below = np.zeros(above.size, dtype=np.float32) if len(rsel) == 1 else \
                 np.where(rsel[1] != rsel[0], wr[1][in_r], 0.0).astype(np.float32)
-            acc, ok, stats = native.lerp_rows(acc_c, ok_c, a, g)
+            acc, ok, stats = native.lerp_rows(acc_c, ok_c, above, w_below)
         elif len(rsel) == 2:
             acc, ok = _lerp_rows(acc_c, ok_c, rsel[0] - r0, rsel[1] - r0, wr[1][in_r])
         else:  # nearest: one row gather
