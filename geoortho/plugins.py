@@ -144,6 +144,24 @@ class Registry:
             info.sensor_models.append(kind.name)
 
 
+def file_head(path, size: int = 4096, *, suffixes: tuple[str, ...] = ()) -> bytes | None:
+    """The first ``size`` bytes of a regular file, for a plugin's ``sniff``; None when there is none to read.
+
+    None when ``path`` is not a regular file, cannot be read, or (with ``suffixes``) does not end in one of them
+    (case-insensitive). Never raises, as a sniff function must not.
+    """
+    try:
+        p = os.fspath(path)
+        if suffixes and not p.lower().endswith(tuple(x.lower() for x in suffixes)):
+            return None
+        if not os.path.isfile(p):
+            return None
+        with open(p, "rb") as f:
+            return f.read(size)
+    except (OSError, TypeError, ValueError):
+        return None
+
+
 def _describe(exc: BaseException) -> str:
     tb = traceback.extract_tb(exc.__traceback__)
     where = f" ({tb[-1].filename}:{tb[-1].lineno})" if tb else ""

@@ -129,3 +129,15 @@ def test_plugin_commands_are_added_and_plugins_lists_broken():
     assert r.exit_code == 0
     assert "geoortho_missing_abc" in r.output and "[broken]" in r.output and "ModuleNotFoundError" in r.output
     assert "rpc" in r.output and "models: rpc" in r.output
+
+
+def test_file_head_for_sniff_functions(tmp_path):
+    from geoortho.plugins import file_head
+
+    f = tmp_path / "cam.JSON"
+    f.write_bytes(b'{"a": 1}' + b" " * 5000)
+    assert file_head(f) == (b'{"a": 1}' + b" " * 5000)[:4096]
+    assert file_head(f, 3) == b'{"a'
+    assert file_head(f, suffixes=(".json",)) is not None  # suffixes are case-insensitive
+    assert file_head(f, suffixes=(".xml",)) is None
+    assert file_head(tmp_path) is None and file_head(tmp_path / "missing.json") is None and file_head(None) is None

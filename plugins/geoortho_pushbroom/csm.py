@@ -35,6 +35,7 @@ import numpy as np
 
 from geoortho.body import Ellipsoid
 from geoortho.errors import InputFileError, ModelFormatError, UnsupportedModelError
+from geoortho.plugins import file_head
 
 from .camera import FocalPlane, distortion_from_dict
 from .interp import hermite, lagrange_uniform, matrix_to_quat, quat_continuous, quat_to_matrix, slerp
@@ -46,15 +47,9 @@ PUSH_FRAME = "USGS_ASTRO_PUSH_FRAME_SENSOR_MODEL"
 
 def looks_like_csm_isd(path) -> bool:
     """True for JSON files whose ``name_model`` is the USGS line scanner or push frame (reads the first 64 KB)."""
-    p = os.fspath(path)
-    if not os.path.isfile(p):
-        return False
-    try:
-        with open(p, "rb") as f:
-            head = f.read(65536)
-    except OSError:
-        return False
-    return (LINE_SCANNER.encode() in head or PUSH_FRAME.encode() in head) and head.lstrip()[:1] == b"{"
+    head = file_head(path, 65536)
+    return head is not None and (LINE_SCANNER.encode() in head or PUSH_FRAME.encode() in head) \
+        and head.lstrip()[:1] == b"{"
 
 
 def _get(d, key, path, kind=None):

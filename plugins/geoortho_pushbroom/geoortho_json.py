@@ -32,6 +32,7 @@ import numpy as np
 
 from geoortho.atomic import atomic_output
 from geoortho.body import WGS84, Ellipsoid
+from geoortho.plugins import file_head
 from geoortho.errors import ConfigError, InputFileError, ModelFormatError
 
 from .camera import camera_from_dict
@@ -43,15 +44,8 @@ VERSION = 1
 
 
 def looks_like_geoortho_json(path) -> bool:
-    p = os.fspath(path)
-    if not os.path.isfile(p):
-        return False
-    try:
-        with open(p, "rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    return head.lstrip()[:1] == b"{" and f'"{KEY}"'.encode() in head
+    head = file_head(path)
+    return head is not None and head.lstrip()[:1] == b"{" and f'"{KEY}"'.encode() in head
 
 
 def model_to_dict(model: PushbroomModel) -> dict:

@@ -15,6 +15,7 @@ import numpy as np
 from geoortho.atomic import atomic_output
 from geoortho.body import WGS84, Ellipsoid
 from geoortho.errors import ConfigError, InputFileError, ModelFormatError
+from geoortho.plugins import file_head
 
 from ..camera import Camera
 from ..model import FrameModel
@@ -33,12 +34,8 @@ def sidecar_path(image_path) -> str:
 
 
 def looks_like_camera_json(path) -> bool:
-    p = os.fspath(path)
-    if not p.lower().endswith(".json") or not os.path.isfile(p):
-        return False
-    with open(p, "rb") as f:
-        head = f.read(4096)
-    return FORMAT.encode() in head
+    head = file_head(path, suffixes=(".json",))
+    return head is not None and FORMAT.encode() in head
 
 
 def ellipsoid_from_dict(d) -> Ellipsoid:

@@ -31,6 +31,7 @@ import numpy as np
 
 from geoortho.body import Ellipsoid
 from geoortho.errors import ConfigError, InputFileError, ModelFormatError
+from geoortho.plugins import file_head
 
 from ..camera import Camera, NoDistortion, OpenCVDistortion
 from ..model import FrameModel
@@ -40,12 +41,8 @@ NAME_MODEL = "USGS_ASTRO_FRAME_SENSOR_MODEL"
 
 
 def looks_like_csm_frame(path) -> bool:
-    p = os.fspath(path)
-    if not p.lower().endswith((".json", ".isd")) or not os.path.isfile(p):
-        return False
-    with open(p, "rb") as f:
-        head = f.read(2048)
-    return NAME_MODEL.encode() in head
+    head = file_head(path, 2048, suffixes=(".json", ".isd"))
+    return head is not None and NAME_MODEL.encode() in head
 
 
 def _unit(v, unit, path, field):
