@@ -10,6 +10,7 @@ from geoortho.stereo import (NotCentralError, RectificationError, calibrated_rec
                              fundamental_matrix, loop_zhang, rectify_pair)
 from geoortho.stereo.calibrated import from_rectified, remap_maps, to_rectified
 from geoortho.stereo.measures import distortion_measures, homography_map
+from geoortho.stereo.rect_family import hartley, minimax_rectification
 from geoortho.stereo.uncalibrated import opencv_uncalibrated, to_rectified_h
 
 LENS = dict(k1=-0.12, k2=0.03, p1=8e-4, p2=-5e-4)
@@ -208,6 +209,58 @@ def test_loop_zhang_shape_against_opencv(yaw2_deg, tilt_deg):
     _, v1 = to_rectified_h(ours.H[0], *p1.T)
     _, v2 = to_rectified_h(ours.H[1], *p2.T)
     assert np.median(np.abs(v1 - v2)) < 0.3  # the points' noise (0.2 px in image 1)
+
+
+#: the docs' four cases and eight random convergent pairs (yaw 0-60 deg, tilt 0-15 deg)
+CONVERGENT = [(5.0, 8.0), (25.0, 8.0), (25.0, 15.0), (60.0, 15.0)] + [
+    (round(float(y), 1), round(float(t), 1)) for y, t in np.random.default_rng(7).uniform([0, 0], [60, 15], (8, 2))]
+
+
+def _noisy_pair(yaw2_deg, tilt_deg):
+    p1, p2, size = _projected_pair(yaw2_deg=yaw2_deg, tilt_deg=tilt_deg)
+    p1 = p1 + np.random.default_rng(1).normal(0, 0.2, p1.shape)
+    F, inl = fundamental_matrix(p1, p2, threshold_px=2.0)
+    return p1[inl], p2[inl], size, F
+
+
+def _worst4(H, size, p1, p2):
+    m = [distortion_measures(homography_map(h), *size) for h in H]
+    _, v1 = to_rectified_h(H[0], *p1.T)
+    _, v2 = to_rectified_h(H[1], *p2.T)
+    return (*_worst(m), max(abs(x["midline_ratio"] - 1) for x in m), float(np.median(np.abs(v1 - v2))))
+
+
+@pytest.mark.parametrize("yaw2_deg,tilt_deg", CONVERGENT)
+def test_minimax_rectification_better_than_opencv_on_every_measure(yaw2_deg, tilt_deg):
+    """The least-distorting pair of the family (from Loop-Zhang's and our own Hartley pair, not OpenCV's) against
+    OpenCV's stereoRectifyUncalibrated on the same points and F: on each measure (the worse image's midline angle off
+    90 deg, aspect - 1, |area - 1|, |midline ratio - 1|) at most 0.75 of OpenCV's; the rows still exact (the
+    rectified F unchanged) and the points' median vertical disparity within 5 % of OpenCV's."""
+    p1, p2, size, F = _noisy_pair(yaw2_deg, tilt_deg)
+    rect, info = minimax_rectification(F, p1, p2, size, size)
+    ours, cv = _worst4(rect.H, size, p1, p2), _worst4(opencv_uncalibrated(F, p1, p2, size), size, p1, p2)
+    print(f"\nyaw {yaw2_deg}, tilt {tilt_deg}: ours {np.round(ours, 4)} OpenCV {np.round(cv, 4)}")
+    assert all(a <= 0.75 * b for a, b in zip(ours[:4], cv[:4])), (ours, cv)
+    assert ours[4] <= 1.05 * cv[4], (ours, cv)
+    assert info["objective"] <= min(s["objective_start"] for s in info["starts"].values())
+    Fr = np.linalg.inv(rect.H[1]).T @ F @ np.linalg.inv(rect.H[0])
+    assert np.allclose(Fr / Fr[2, 1], [[0, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-8)
+    for H, (w, h) in zip(rect.H, (size, size)):  # the whole image inside the frame
+        u, v = to_rectified_h(H, np.array([0.0, w, w, 0.0]), np.array([0.0, 0.0, h, h]))
+        assert u.min() > -1 and v.min() > -1 and u.max() < rect.size[0] + 1 and v.max() < rect.size[1] + 1
+
+
+def test_hartley_rectifies_an_exact_pair_like_opencv():
+    """Our Hartley pair (an independent start of the search) rectifies exactly, and distorts like OpenCV's
+    implementation of the same method (its area differs: the frame's scale)."""
+    p1, p2, size = _projected_pair(yaw2_deg=25.0, tilt_deg=8.0)
+    F, _ = fundamental_matrix(p1, p2)
+    rect = hartley(F, p1, p2, size, size)
+    _, v1 = to_rectified_h(rect.H[0], *p1.T)
+    _, v2 = to_rectified_h(rect.H[1], *p2.T)
+    assert np.abs(v1 - v2).max() < 1e-6
+    ours, cv = _worst4(rect.H, size, p1, p2), _worst4(opencv_uncalibrated(F, p1, p2, size), size, p1, p2)
+    assert ours[0] == pytest.approx(cv[0], rel=0.05) and ours[1] == pytest.approx(cv[1], rel=0.05)
 
 
 def test_uncalibrated_on_the_synthetic_pair(scene):

@@ -102,7 +102,8 @@ def _summary(report, method):
               help="Output folder (made if missing; a non-empty one needs --overwrite).")
 @click.option("--method", type=click.Choice(["calibrated", "uncalibrated"]), default="calibrated",
               show_default=True, help="From the two frame models (lens distortion removed in the same "
-                                      "resampling), or from tie points alone (fundamental matrix, Loop-Zhang).")
+                                      "resampling), or from tie points alone (fundamental matrix, least-distorting "
+                                      "homographies from Loop-Zhang and Hartley starts).")
 @click.option("--model", "model_files", multiple=True, type=click.Path(dir_okay=False),
               help="An image's sensor model from FILE, once per image in the images' order (e.g. OUTDIR/NAME."
                    "camera.json written by 'adjust -o'); the pixels still come from the images.")

@@ -4,7 +4,8 @@ Pure functions on arrays and sensor models:
 
 * :func:`rectify_pair` (:mod:`~.pair`): a pair rectified, **calibrated** from the two frame models
   (:mod:`~.calibrated`; lens distortion removed in the same resampling) or **uncalibrated** from tie points through the
-  fundamental matrix and Loop and Zhang's homographies (:mod:`~.uncalibrated`), with its report;
+  fundamental matrix and the least-distorting rectifying homographies (:mod:`~.rect_family`, from Loop and Zhang's
+  and Hartley's pairs, :mod:`~.uncalibrated`), with its report;
 * :mod:`~.central`: what a frame model's rays say through the sensor-model contract (centre, pinhole approximation);
 * :mod:`~.ties`: tie points from the images alone (SIFT, RANSAC, NCC refinement);
 * :mod:`~.measures`: distortion measures and the residual vertical disparity;
@@ -23,6 +24,7 @@ from .central import CentralCamera, NotCentralError, central_camera
 from .dsm import GriddedDSM, grid_points, points_from_disparity, triangulate
 from .measures import distortion_measures, vertical_disparity
 from .epipolar_tiles import EpipolarError, EpipolarTile
+from .rect_family import hartley, minimax_rectification
 from .pair import METHODS, RectifiedPair, rectify_pair
 from .satellite import epipolar_tiles, satellite_dsm
 from .sgm import Disparity, refine_lk, sgm
@@ -34,5 +36,5 @@ __all__ = [
     "NotCentralError", "PairTies", "epipolar_tiles", "satellite_dsm",
     "RectificationError", "RectifiedPair", "UncalibratedRectification", "calibrated_rectification",
     "central_camera", "distortion_measures", "fundamental_matrix", "grid_points", "loop_zhang", "pair_tie_points",
-    "points_from_disparity", "rectify_pair", "refine_lk", "sgm", "triangulate", "vertical_disparity",
+    "hartley", "minimax_rectification", "points_from_disparity", "rectify_pair", "refine_lk", "sgm", "triangulate", "vertical_disparity",
 ]

@@ -16,7 +16,8 @@ from ..errors import ConfigError
 from .calibrated import RectificationError, calibrated_rectification, remap_maps, to_rectified
 from .measures import distortion_measures, homography_map, vertical_disparity
 from .ties import PairTies, pair_tie_points
-from .uncalibrated import fundamental_matrix, loop_zhang, opencv_uncalibrated, to_rectified_h
+from .rect_family import minimax_rectification
+from .uncalibrated import fundamental_matrix, opencv_uncalibrated, to_rectified_h
 
 METHODS = ("calibrated", "uncalibrated")
 _INTERP = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}
@@ -125,7 +126,7 @@ def _uncalibrated(a1, a2, v1, v2, ties, interpolation, seed):
     fit, check = ties.split(seed)
     F, inl = fundamental_matrix(*fit, seed=seed)
     size1, size2 = (a1.shape[2], a1.shape[1]), (a2.shape[2], a2.shape[1])
-    rect = loop_zhang(F, size1, size2)
+    rect, search = minimax_rectification(F, fit[0][inl], fit[1][inl], size1, size2)
     out, valid = [], []
     for a, v, H in ((a1, v1, rect.H[0]), (a2, v2, rect.H[1])):
         o, ok = _remap(a, v, *_homography_maps(H, rect.size), interpolation)
@@ -135,6 +136,7 @@ def _uncalibrated(a1, a2, v1, v2, ties, interpolation, seed):
     cv_h = opencv_uncalibrated(F, fit[0][inl], fit[1][inl], size1)
     report["opencv"] = {"method": "cv2.stereoRectifyUncalibrated", **_measures_h(*cv_h, size1, size2, check)}
     report["fundamental_inliers"] = [int(inl.sum()), int(inl.size)]
+    report["search"] = search
     return tuple(out), tuple(valid), {"method": "uncalibrated", **rect.as_dict()}, report
 
 
@@ -151,7 +153,7 @@ def rectify_pair(image1, image2, model1=None, model2=None, *, method: str = "cal
         The images' frame models (needed by ``method="calibrated"``; any plugin's central-projection model).
     method : {'calibrated', 'uncalibrated'}
         From the models (their lens distortion removed in the same resampling), or from tie points alone through
-        the fundamental matrix and Loop and Zhang's homographies.
+        the fundamental matrix and the least-distorting pair of homographies (:mod:`~.rect_family`).
     valid1, valid2 : ndarray of bool, optional
         Where the images have pixels (default: finite values).
     ties : PairTies, optional
