@@ -137,9 +137,9 @@ def test_stereo_writes_a_dsm_near_the_truth(pair, tmp_path, capsys):
     assert np.median(np.abs(h.ravel()[ok] - truth[ok])) < 0.3  # buildings included; GSD 0.2 m, 0.4 m cells
 
 
-def test_stereo_refuses_three_images(pair, tmp_path, capsys):
+def test_stereo_refuses_an_image_twice(pair, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["stereo", str(pair[0]), str(pair[1]), str(pair[0]), "-o", str(tmp_path / "d.tif")])
     err = capsys.readouterr().err
-    assert exc.value.code == 2 and err.count("\n") == 1 and "stereo takes two images" in err
+    assert exc.value.code == 2 and err.count("\n") == 1 and "an image is given twice" in err
     assert not (tmp_path / "d.tif").exists()

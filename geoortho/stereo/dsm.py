@@ -88,8 +88,22 @@ class GriddedDSM:
     spread: np.ndarray
 
 
+def _weighted_median(hv, wv, start, count):
+    """Weighted medians of the runs ``hv[start:start + count]`` (each sorted by height; weights ``wv`` > 0): the
+    first height whose cumulative weight in its run reaches half the run's (the mean with the next one where it
+    is exactly half, as the unweighted median of an even count)."""
+    cw = np.cumsum(wv)
+    before = np.where(start > 0, cw[np.maximum(start - 1, 0)], 0.0)
+    half = 0.5 * (cw[start + count - 1] - before)
+    target = before + half
+    k = np.searchsorted(cw, target - 1e-9 * np.maximum(1.0, np.abs(target)), side="left")
+    k = np.minimum(k, start + count - 1)
+    exact = np.isclose(cw[k], target) & (k + 1 < start + count)
+    return np.where(exact, 0.5 * (hv[k] + hv[np.minimum(k + 1, hv.size - 1)]), hv[k])
+
+
 def grid_points(lon, lat, h, *, resolution_m: float, crs=None, grid: GeoGrid | None = None,
-                ellipsoid: Ellipsoid = WGS84) -> GriddedDSM:
+                ellipsoid: Ellipsoid = WGS84, weights=None) -> GriddedDSM:
     """Per-cell median of point heights (see the module docstring).
 
     Parameters
@@ -104,10 +118,16 @@ def grid_points(lon, lat, h, *, resolution_m: float, crs=None, grid: GeoGrid | N
         The grid to use (then ``crs`` and ``resolution_m`` come from it).
     ellipsoid : Ellipsoid
         The points' ellipsoid (the models').
+    weights : array_like, optional
+        Per-point weights (positive): the cells' heights are then weighted medians (the spread stays unweighted).
     """
     ellipsoid_crs = ellipsoid.crs_2d
     lon, lat, h = (np.asarray(a, float).ravel() for a in (lon, lat, h))
+    w = None if weights is None else np.broadcast_to(np.asarray(weights, float), h.shape).ravel()
     ok = np.isfinite(lon) & np.isfinite(lat) & np.isfinite(h)
+    if w is not None:
+        ok &= np.isfinite(w) & (w > 0)
+        w = w[ok]
     lon, lat, h = lon[ok], lat[ok], h[ok]
     if lon.size == 0:
         raise ConfigError("no points to grid", field="points")
@@ -133,7 +153,10 @@ def grid_points(lon, lat, h, *, resolution_m: float, crs=None, grid: GeoGrid | N
     med = np.full(rows * cols, np.nan)
     lo_i = start[has] + (count[has] - 1) // 2
     hi_i = start[has] + count[has] // 2
-    med[has] = 0.5 * (hv[lo_i] + hv[hi_i])
+    if w is None:
+        med[has] = 0.5 * (hv[lo_i] + hv[hi_i])
+    else:
+        med[has] = _weighted_median(hv, w[inside][order], start[has], count[has])
     dev = np.abs(hv - med[cell])
     order = np.lexsort((dev, cell))
     dev = dev[order]

@@ -2,7 +2,9 @@
 sub-pixel refinement, triangulation through the models, gridding.
 
 The disparity range comes from the tie points (their rectified disparities, widened by ``margin_px``): no DEM is
-needed. Pure: arrays and models in, a :class:`~geoortho.stereo.dsm.GriddedDSM` and a summary out.
+needed; with one (``dem=``) the ranges are predicted per block from its heights (:mod:`~geoortho.stereo.ranges`),
+so that steep features outside the tie points' heights are matched too. :func:`pair_points` stops before the
+gridding (the multi-pair fusion of :mod:`~geoortho.stereo.fusion` pools the pairs' points). Pure: arrays and models in, a :class:`~geoortho.stereo.dsm.GriddedDSM` and a summary out.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import numpy as np
 from .calibrated import RectificationError, calibrated_rectification, to_rectified
 from .dsm import GriddedDSM, grid_points, points_from_disparity
 from .pair import rectify_pair
+from .ranges import dem_disparity_blocks, tiled_sgm
 from .sgm import refine_lk, sgm
 from .ties import pair_tie_points
 
@@ -21,8 +24,67 @@ def _grey(a):
     return (a if a.ndim == 2 else a.astype(np.float64).mean(axis=0)).astype(np.float64)
 
 
+def _tie_range(ties, rect, model1, model2, margin_px):
+    u1, _ = to_rectified(rect, model1, 0, *ties.xy1.T)
+    u2, _ = to_rectified(rect, model2, 1, *ties.xy2.T)
+    dd = (u1 - u2)[np.isfinite(u1 - u2)]
+    if dd.size < 8:
+        raise RectificationError(f"only {dd.size} tie points in the rectified pair: no disparity range")
+    lo, hi = np.percentile(dd, [0.5, 99.5])
+    return (int(np.floor(lo)) - margin_px, int(np.ceil(hi)) + margin_px)
+
+
+def pair_points(image1, image2, model1, model2, *, margin_px: int = 4, refine: bool = True, valid1=None,
+                valid2=None, dem=None, dem_margin_m: float = 5.0, block_px: int = 32, tile_px: int = 256,
+                ties=None, sgm_options=None):
+    """A frame pair's triangulated points: what :func:`stereo_dsm` grids (see there for the parameters).
+
+    Returns
+    -------
+    points : (lon, lat, h, miss_m)
+        1-D arrays (degrees, degrees, metres above the models' ellipsoid, ray miss distance in metres).
+    summary : dict
+        The rectification's report, the disparity range(s), counts, the median ray miss distance.
+    """
+    v1 = None if valid1 is None else np.asarray(valid1, bool)
+    v2 = None if valid2 is None else np.asarray(valid2, bool)
+    g1, g2 = _grey(image1), _grey(image2)
+    if v1 is not None:
+        g1 = np.where(v1, g1, np.nan)
+    if v2 is not None:
+        g2 = np.where(v2, g2, np.nan)
+    if ties is None:
+        ties = pair_tie_points(g1, g2)
+    pair = rectify_pair(g1, g2, model1, model2, ties=ties)
+    rect = calibrated_rectification(model1, model2)
+    d_range = _tie_range(ties, rect, model1, model2, margin_px)
+    left, right = (im[0].astype(np.float32) for im in pair.images)
+    opts = dict(sgm_options or {})
+    summary = {"rectification": pair.report, "disparity_range": list(d_range)}
+    if dem is None:
+        d = sgm(left, right, d_range, valid_left=pair.valid[0], valid_right=pair.valid[1], **opts).disparity
+    else:  # the ranges where each block is, from the DEM (geoortho/stereo/ranges.py)
+        blocks = dem_disparity_blocks(rect, model1, model2, dem, block_px=block_px, margin_m=dem_margin_m,
+                                      margin_px=margin_px)
+        d, tiles = tiled_sgm(left, right, blocks, valid_left=pair.valid[0], valid_right=pair.valid[1],
+                             fallback=d_range, tile_px=tile_px, **opts)
+        summary["dem_ranges"] = {**blocks.summary(), "tiles": tiles}
+        summary["disparity_range"] = [min(t["disparity_range"][0] for t in tiles),
+                                      max(t["disparity_range"][1] for t in tiles)] if tiles else list(d_range)
+    if refine:
+        d = refine_lk(left, right, d)
+    lon, lat, h, miss = points_from_disparity(rect, model1, model2, d)
+    if lon.size == 0:
+        raise RectificationError("no pixel of the rectified pair was matched")
+    summary.update({"tie_disparity_range": list(d_range),
+                    "matched_fraction": float(np.isfinite(d).sum() / max(1, pair.valid[0].sum())),
+                    "points": int(lon.size), "median_ray_miss_m": float(np.nanmedian(miss))})
+    return (lon, lat, h, miss), summary
+
+
 def stereo_dsm(image1, image2, model1, model2, *, resolution_m: float | None = None, crs=None,
-               margin_px: int = 4, refine: bool = True, valid1=None, valid2=None) -> tuple[GriddedDSM, dict]:
+               margin_px: int = 4, refine: bool = True, valid1=None, valid2=None, dem=None,
+               dem_margin_m: float = 5.0, grid=None) -> tuple[GriddedDSM, dict]:
     """The DSM of a frame pair (see the module docstring).
 
     Parameters
@@ -36,9 +98,16 @@ def stereo_dsm(image1, image2, model1, model2, *, resolution_m: float | None = N
     crs : optional
         DSM CRS (default: the UTM zone of the points).
     margin_px : int
-        Widening of the tie points' disparity range on each side.
+        Widening of the disparity ranges (tie points' or DEM-predicted) on each side.
     refine : bool
         Apply :func:`~geoortho.stereo.sgm.refine_lk` to the disparities.
+    dem : geoortho.dem.DEM, optional
+        Predict the disparity ranges per block from it (:mod:`~geoortho.stereo.ranges`) instead of one range
+        from the tie points: steep features outside the tie points' heights are then matched.
+    dem_margin_m : float
+        Widening of the DEM's heights (each side).
+    grid : GeoGrid, optional
+        The DSM's grid (overrides ``resolution_m`` and ``crs``).
 
     Returns
     -------
@@ -47,35 +116,12 @@ def stereo_dsm(image1, image2, model1, model2, *, resolution_m: float | None = N
     summary : dict
         The rectification's report, the disparity range, point and cell counts, the median ray miss distance.
     """
-    v1 = None if valid1 is None else np.asarray(valid1, bool)
-    v2 = None if valid2 is None else np.asarray(valid2, bool)
-    g1, g2 = _grey(image1), _grey(image2)
-    if v1 is not None:
-        g1 = np.where(v1, g1, np.nan)
-    if v2 is not None:
-        g2 = np.where(v2, g2, np.nan)
-    ties = pair_tie_points(g1, g2)
-    pair = rectify_pair(g1, g2, model1, model2, ties=ties)
-    rect = calibrated_rectification(model1, model2)
-    u1, _ = to_rectified(rect, model1, 0, *ties.xy1.T)
-    u2, _ = to_rectified(rect, model2, 1, *ties.xy2.T)
-    dd = (u1 - u2)[np.isfinite(u1 - u2)]
-    if dd.size < 8:
-        raise RectificationError(f"only {dd.size} tie points in the rectified pair: no disparity range")
-    lo, hi = np.percentile(dd, [0.5, 99.5])
-    d_range = (int(np.floor(lo)) - margin_px, int(np.ceil(hi)) + margin_px)
-    left, right = (im[0].astype(np.float32) for im in pair.images)
-    disp = sgm(left, right, d_range, valid_left=pair.valid[0], valid_right=pair.valid[1])
-    d = refine_lk(left, right, disp.disparity) if refine else disp.disparity
-    lon, lat, h, miss = points_from_disparity(rect, model1, model2, d)
-    if lon.size == 0:
-        raise RectificationError("no pixel of the rectified pair was matched")
-    if resolution_m is None:
+    (lon, lat, h, _), summary = pair_points(image1, image2, model1, model2, margin_px=margin_px, refine=refine,
+                                            valid1=valid1, valid2=valid2, dem=dem, dem_margin_m=dem_margin_m)
+    if resolution_m is None and grid is None:
         resolution_m = 2.0 * model1.gsd_m(height_m=float(np.nanmedian(h)))
-    dsm = grid_points(lon, lat, h, resolution_m=resolution_m, crs=crs, ellipsoid=model1.ellipsoid)
-    summary = {"rectification": pair.report, "disparity_range": list(d_range),
-               "matched_fraction": float(np.isfinite(d).sum() / max(1, pair.valid[0].sum())),
-               "points": int(lon.size), "cells": int(dsm.height.size),
-               "cells_with_height": int(np.isfinite(dsm.height).sum()),
-               "median_ray_miss_m": float(np.nanmedian(miss)), "resolution_m": float(resolution_m)}
+    dsm = grid_points(lon, lat, h, resolution_m=resolution_m or 1.0, crs=crs, grid=grid,
+                      ellipsoid=model1.ellipsoid)
+    summary.update({"cells": int(dsm.height.size), "cells_with_height": int(np.isfinite(dsm.height).sum()),
+                    "resolution_m": float(abs(dsm.grid.transform.a))})
     return dsm, summary

@@ -1,0 +1,356 @@
+"""Multi-pair stereo: the pairs of a set of images chosen from their models, each matched, all fused into one DSM.
+
+* :func:`pair_geometry`: a pair's overlap (the fraction of each image's pixels, on the ground at the scene height,
+  that the other image sees; the smaller of the two) and its base-to-height ratio ``2 tan(a / 2)`` (``a``: the
+  angle between the two rays through the overlap's centre), from the sensor models alone (any plugin).
+* :func:`select_pairs`: every pair's geometry, the pairs outside ``min_overlap`` or ``base_to_height`` rejected,
+  the others taken best first (overlap times base-to-height up to ``bh_target``) while both images are in fewer than
+  ``max_pairs_per_image`` chosen pairs; each pair's reason is kept for the report.
+* :func:`fused_dsm`: the chosen pairs matched (frame pairs: :func:`~geoortho.stereo.pipeline.pair_points`; satellite
+  pairs: :func:`~geoortho.stereo.satellite.satellite_dsm` on the common grid) and fused, by one of two methods:
+
+  ``"points"``: every pair's triangulated points on one grid, the per-cell median over all of them, with the count
+  and spread (MAD) layers (frame pairs only: the satellite path grids its tiles itself);
+  ``"dsms"``: each pair's DSM on the common grid, then per cell the median of the pairs' heights, keeping the pairs
+  within ``agree_m`` of it (the agreement test); a cell needs ``min_agree`` agreeing pairs where two or more pairs
+  have a height (one pair's height is kept alone), its count is the agreeing pairs' points and its spread their
+  heights' MAD (one pair: that pair's own spread).
+
+Pure: arrays and models in, a :class:`~geoortho.stereo.dsm.GriddedDSM` and a summary out.
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..crs import transform_xy, utm_crs
+from ..errors import ConfigError, GeoorthoError
+from ..grid import GeoGrid
+from .dsm import GriddedDSM, _rays, grid_points, triangulate
+
+FUSION = ("points", "dsms")
+WEIGHTING = ("base_to_height", "none")
+
+__all__ = ["FUSION", "WEIGHTING", "PairChoice", "fuse_dsms", "fused_dsm", "pair_geometry", "scene_height", "select_pairs"]
+
+
+@dataclass(frozen=True)
+class PairChoice:
+    """One pair of images ``i < j``: its ``overlap`` (0..1), ``base_to_height``, whether it was ``selected`` and
+    why (``reason``)."""
+
+    i: int
+    j: int
+    overlap: float
+    base_to_height: float
+    selected: bool
+    reason: str
+
+    def as_dict(self) -> dict:
+        return {"images": [self.i, self.j], "overlap": self.overlap, "base_to_height": self.base_to_height,
+                "selected": self.selected, "reason": self.reason}
+
+
+def _seen_fraction(ma, mb, height_m, n):
+    """Fraction of an ``n x n`` lattice of image ``ma`` that ``mb`` sees at ``height_m``, and those points."""
+    cc, rr = np.meshgrid((np.arange(n) + 0.5) * ma.width / n, (np.arange(n) + 0.5) * ma.height / n)
+    lon, lat = ma.image_to_ground(cc.ravel(), rr.ravel(), height_m)
+    with np.errstate(invalid="ignore"):
+        c, r = mb.ground_to_image(lon, lat, np.full(lon.shape, height_m))
+        inside = np.isfinite(c) & (c >= 0) & (c <= mb.width) & (r >= 0) & (r <= mb.height)
+    return float(inside.mean()), np.column_stack([cc.ravel(), rr.ravel()])[inside], np.column_stack([c, r])[inside]
+
+
+def pair_geometry(model_a, model_b, height_m: float, *, n: int = 21) -> tuple[float, float]:
+    """``(overlap, base_to_height)`` of two images at the scene height ``height_m`` (see the module docstring);
+    ``base_to_height`` is NaN where they do not overlap."""
+    fa, xa, xb = _seen_fraction(model_a, model_b, height_m, n)
+    fb, _, _ = _seen_fraction(model_b, model_a, height_m, n)
+    if xa.shape[0] == 0:
+        return 0.0, float("nan")
+    ca = np.median(xa, axis=0)
+    lon, lat = model_a.image_to_ground(ca[0], ca[1], height_m)
+    cb = model_b.ground_to_image(lon, lat, height_m)
+    _, da = _rays(model_a, np.array([ca[0]]), np.array([ca[1]]))
+    _, db = _rays(model_b, np.array([float(cb[0])]), np.array([float(cb[1])]))
+    angle = float(np.arccos(np.clip(abs(float((da * db).sum())), -1.0, 1.0)))
+    return min(fa, fb), 2.0 * np.tan(0.5 * angle)
+
+
+def scene_height(models, *, dem=None, height_m: float | None = None, images=None, valids=None) -> float:
+    """The scene's height for choosing pairs: ``height_m``; or the median where the images' centre rays meet
+    ``dem``; or, for frame models, the median of the tie points of the two images with the nearest projection
+    centres, triangulated (``images`` needed); or the middle of the first model's height range (an RPC's offset)."""
+    if height_m is not None:
+        return float(height_m)
+    if dem is not None:
+        hs = []
+        for m in models:
+            try:
+                hs.append(m.gsd_height_m(dem=dem))
+            except GeoorthoError:
+                continue
+        if hs:
+            return float(np.median(hs))
+    from .satellite import is_central
+
+    if images is not None and all(is_central(m) for m in models):
+        from .central import central_camera
+        from .ties import pair_tie_points
+
+        c = np.array([central_camera(m).centre_ecef for m in models])
+        dist = np.linalg.norm(c[:, None] - c[None], axis=-1) + np.diag(np.full(len(models), np.inf))
+        i, j = np.unravel_index(np.argmin(dist), dist.shape)
+        ties = pair_tie_points(_grey(images[i], None if valids is None else valids[i]),
+                               _grey(images[j], None if valids is None else valids[j]))
+        if ties.xy1.shape[0] >= 8:
+            _, _, h, _ = triangulate(models[i], models[j], ties.xy1, ties.xy2)
+            if np.isfinite(h).sum() >= 8:
+                return float(np.nanmedian(h))
+    lo, hi = models[0].height_range_m()
+    return 0.5 * (lo + hi)
+
+
+def select_pairs(models, height_m: float, *, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
+                 bh_target: float = 0.3, max_pairs_per_image: int = 2) -> list[PairChoice]:
+    """Every pair's :class:`PairChoice` (see the module docstring), selected ones first, best first."""
+    if max_pairs_per_image < 1:
+        raise ConfigError(f"the pairs per image must be at least 1, got {max_pairs_per_image}",
+                          field="max_pairs_per_image")
+    if not 0 <= min_overlap < 1:
+        raise ConfigError(f"the minimum overlap must be in [0, 1), got {min_overlap}", field="min_overlap")
+    bh_lo, bh_hi = base_to_height
+    cands, out = [], []
+    for i, j in itertools.combinations(range(len(models)), 2):
+        ov, bh = pair_geometry(models[i], models[j], height_m)
+        if ov < max(min_overlap, 1e-9):
+            out.append(PairChoice(i, j, ov, bh, False, f"overlap {ov:.2f} < {min_overlap:.2f}"))
+        elif not bh_lo <= bh <= bh_hi:
+            out.append(PairChoice(i, j, ov, bh, False, f"base/height {bh:.3f} outside {bh_lo:g}..{bh_hi:g}"))
+        else:
+            cands.append((ov * min(bh, bh_target) / bh_target, i, j, ov, bh))
+    used = np.zeros(len(models), int)
+    chosen = []
+    for score, i, j, ov, bh in sorted(cands, key=lambda c: (-c[0], c[1], c[2])):
+        if used[i] >= max_pairs_per_image or used[j] >= max_pairs_per_image:
+            full = i if used[i] >= max_pairs_per_image else j
+            out.append(PairChoice(i, j, ov, bh, False, f"image {full} is already in {max_pairs_per_image} "
+                                                       f"better pairs (score {score:.3f})"))
+            continue
+        used[i] += 1
+        used[j] += 1
+        chosen.append(PairChoice(i, j, ov, bh, True, f"overlap {ov:.2f}, base/height {bh:.3f}: score {score:.3f} "
+                                                     f"(rank {len(chosen) + 1})"))
+    return chosen + out
+
+
+def _grey(a, valid):
+    a = np.asarray(a)
+    g = (a if a.ndim == 2 else a.astype(np.float64).mean(axis=0)).astype(np.float64)
+    return g if valid is None else np.where(np.asarray(valid, bool), g, np.nan)
+
+
+def _grid_of(lon, lat, resolution_m, crs, ellipsoid) -> GeoGrid:
+    ok = np.isfinite(lon) & np.isfinite(lat)
+    crs = crs or utm_crs(float(np.median(lon[ok])), float(np.median(lat[ok])))
+    x, y = transform_xy(ellipsoid.crs_2d, crs, lon[ok], lat[ok])
+    return GeoGrid.from_bounds((x.min(), y.min(), x.max(), y.max()), resolution_m, crs)
+
+
+def _stack_weighted_median(H, w):
+    """Per-cell weighted median over axis 0 of ``H`` (NaN ignored) with per-layer weights ``w``."""
+    order = np.argsort(np.where(np.isfinite(H), H, np.inf), axis=0)
+    Hs = np.take_along_axis(H, order, axis=0)
+    Ws = np.where(np.isfinite(Hs), np.asarray(w, float)[order], 0.0)
+    cw = np.cumsum(Ws, axis=0)
+    half = 0.5 * cw[-1]
+    k = np.argmax(cw >= half - 1e-12, axis=0)
+    med = np.take_along_axis(Hs, k[None], axis=0)[0]
+    return np.where(cw[-1] > 0, med, np.nan)
+
+
+def fuse_dsms(dsms, *, agree_m: float, min_agree: int = 2, weights=None) -> tuple[GriddedDSM, dict]:
+    """Per-cell median of pair DSMs on one grid with the agreement test (module docstring, ``"dsms"``);
+    ``weights`` (one per DSM): a weighted median of the agreeing pairs."""
+    H = np.stack([d.height for d in dsms])
+    C = np.stack([d.count for d in dsms]).astype(np.float64)
+    S = np.stack([d.spread for d in dsms])
+    n = np.isfinite(H).sum(axis=0)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells: NaN is the answer
+        m = np.nanmedian(H, axis=0)
+        agree = np.abs(H - m) <= agree_m
+        Ha = np.where(agree, H, np.nan)
+        med = np.nanmedian(Ha, axis=0) if weights is None else _stack_weighted_median(Ha, weights)
+        mad = np.nanmedian(np.abs(Ha - med), axis=0)
+        own = np.nanmax(np.where(np.isfinite(H), S, np.nan), axis=0)
+    k = agree.sum(axis=0)
+    keep = (n == 1) | ((n >= 2) & (k >= max(1, min_agree)))
+    height = np.where(keep, med, np.nan)
+    count = np.where(keep, np.where(agree, C, 0).sum(axis=0), 0).astype(np.int32)
+    spread = np.where(keep, np.where(n == 1, own, mad), np.nan)
+    stats = {"cells_two_or_more_pairs": int((n >= 2).sum()), "cells_one_pair": int((n == 1).sum()),
+             "cells_rejected_by_agreement": int(((n >= 2) & ~keep).sum())}
+    return GriddedDSM(dsms[0].grid, height, count, spread), stats
+
+
+def _check(images, models, fusion, valids):
+    if len(images) != len(models) or len(images) < 2:
+        raise ConfigError(f"need two or more images with one model each, got {len(images)} images and "
+                          f"{len(models)} models", field="images")
+    if fusion is not None and fusion not in FUSION:
+        raise ConfigError(f"unknown fusion {fusion!r} (choose from {', '.join(FUSION)})", field="fusion")
+    if valids is not None and len(valids) != len(images):
+        raise ConfigError("give one valid mask per image (or none)", field="valids")
+
+
+def _footprint_grid(models, height_m, resolution_m, crs) -> GeoGrid:
+    lons, lats = [], []
+    for m in models:
+        lon, lat = m.footprint(height_m=height_m)
+        lons.append(lon), lats.append(lat)
+    return _grid_of(np.concatenate(lons), np.concatenate(lats), resolution_m, crs, models[0].ellipsoid)
+
+
+def _run_pairs(images, models, valids, chosen, satellite, grid, options, progress):
+    """Each chosen pair run: (choice, points or DSM, stats) for those that ran; failures as (choice, None, reason)."""
+    from .calibrated import RectificationError
+    from .epipolar_tiles import EpipolarError
+    from .pipeline import pair_points
+    from .satellite import satellite_dsm
+
+    runs = []
+    for k, c in enumerate(chosen):
+        args = (images[c.i], images[c.j], models[c.i], models[c.j])
+        va, vb = (None, None) if valids is None else (valids[c.i], valids[c.j])
+        try:
+            if satellite:
+                out, s = satellite_dsm(*args, grid=grid, valid1=va, valid2=vb)
+            else:
+                out, s = pair_points(*args, valid1=va, valid2=vb, **options)
+        except (RectificationError, EpipolarError) as e:
+            runs.append((c, None, f"failed: {e}"))
+        else:
+            runs.append((c, out, {"points": s["points"], "matched_fraction": s["matched_fraction"],
+                                  "median_ray_miss_m": s["median_ray_miss_m"],
+                                  "disparity_range": s.get("disparity_range")}))
+        if progress:
+            progress("pairs", k + 1, len(chosen))
+    return runs
+
+
+def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None, crs=None, grid=None, dem=None,
+              dem_margin_m: float = 5.0, height_m: float | None = None, fusion: str | None = None,
+              max_pairs_per_image: int = 2, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
+              agree_m: float | None = None, min_agree: int = 2, weighting: str = "base_to_height",
+              pair_dsms: list | None = None,
+              progress=None) -> tuple[GriddedDSM, dict]:
+    """The DSM of two or more images: pairs chosen, matched and fused (see the module docstring).
+
+    Parameters
+    ----------
+    images : list of ndarray
+        ``(rows, cols)`` or ``(bands, rows, cols)``.
+    models : list of geoortho.sensor.SensorModel
+        One per image (frame models, or satellite ones: not mixed).
+    valids : list of ndarray of bool, optional
+    resolution_m, crs, grid :
+        The DSM grid: ``grid``, else ``resolution_m`` (default: twice the first image's GSD for frame images, its
+        GSD for satellite ones) in ``crs`` (default: the points' UTM zone).
+    dem, dem_margin_m :
+        Disparity ranges predicted from a DEM (frame pairs; :mod:`~geoortho.stereo.ranges`); also the scene height
+        for choosing the pairs.
+    height_m : float, optional
+        The scene height for choosing the pairs (default: :func:`scene_height`).
+    fusion : {'points', 'dsms'}, optional
+        Default ``"points"`` for frame images, ``"dsms"`` for satellite ones (the only one they have).
+    max_pairs_per_image, min_overlap, base_to_height :
+        :func:`select_pairs`.
+    agree_m, min_agree :
+        The ``"dsms"`` agreement test (default ``agree_m``: twice the cell size).
+    weighting : {'base_to_height', 'none'}
+        Each pair's points (or DSM) weighted by its base-to-height ratio squared (a height's precision grows with
+        it), the cells' heights then weighted medians; or all alike.
+    pair_dsms : list, optional
+        Each pair's own DSM on the common grid is appended to it (``(PairChoice, GriddedDSM)``).
+    progress : callable, optional
+        ``progress("pairs", done, total)``.
+
+    Returns
+    -------
+    dsm : GriddedDSM
+        Metres above the models' ellipsoid.
+    summary : dict
+        ``scene_height_m``, ``pairs`` (every pair: overlap, base/height, selected, reason; the run pairs' points,
+        matched fraction, cells), the fusion used and its counts.
+    """
+    from .calibrated import RectificationError
+    from .satellite import is_central
+
+    _check(images, models, fusion, valids)
+    if weighting not in WEIGHTING:
+        raise ConfigError(f"unknown weighting {weighting!r} (choose from {', '.join(WEIGHTING)})", field="weighting")
+    satellite = not all(is_central(m) for m in models)
+    if fusion is None:
+        fusion = "dsms" if satellite else "points"
+    if satellite and fusion == "points":
+        raise ConfigError("satellite pairs fuse by their DSMs (fusion='dsms'): their tiles are gridded per pair",
+                          field="fusion")
+    h0 = scene_height(models, dem=dem, height_m=height_m, images=images, valids=valids)
+    choices = select_pairs(models, h0, min_overlap=min_overlap, base_to_height=base_to_height,
+                           max_pairs_per_image=max_pairs_per_image)
+    chosen = [c for c in choices if c.selected]
+    if not chosen:
+        raise RectificationError("no pair of the images can be matched: " +
+                                 "; ".join(f"{c.i}-{c.j}: {c.reason}" for c in choices))
+    if satellite and grid is None:
+        res = resolution_m or models[0].gsd_m(height_m=h0)
+        grid = _footprint_grid([models[k] for c in chosen for k in (c.i, c.j)], h0, res, crs)
+    options = {"dem": dem, "dem_margin_m": dem_margin_m}
+    runs = _run_pairs(images, models, valids, chosen, satellite, grid, options, progress)
+    done = [(c, out) for c, out, _ in runs if out is not None]
+    if not done:
+        raise RectificationError("no chosen pair could be matched: " +
+                                 "; ".join(f"{c.i}-{c.j}: {s}" for c, _, s in runs))
+    if not satellite:
+        lon, lat, h = (np.concatenate([p[q] for _, p in done]) for q in range(3))
+        if grid is None:
+            res = resolution_m or 2.0 * models[0].gsd_m(height_m=float(np.nanmedian(h)))
+            grid = _grid_of(lon, lat, res, crs, models[0].ellipsoid)
+        per_pair = [(c, grid_points(*p[:3], resolution_m=1.0, grid=grid, ellipsoid=models[0].ellipsoid))
+                    for c, p in done]
+    else:
+        per_pair = done
+    stats = {"weighting": weighting}
+    pw = [c.base_to_height ** 2 if weighting == "base_to_height" else 1.0 for c, _ in done]
+    if fusion == "points":
+        w = np.concatenate([np.full(p[0].shape, wk) for wk, (_, p) in zip(pw, done)])
+        dsm = grid_points(lon, lat, h, resolution_m=1.0, grid=grid, ellipsoid=models[0].ellipsoid,
+                          weights=None if weighting == "none" else w)
+    else:
+        agree = agree_m if agree_m is not None else 2.0 * abs(grid.transform.a)
+        dsm, more = fuse_dsms([d for _, d in per_pair], agree_m=agree, min_agree=min_agree,
+                              weights=None if weighting == "none" else pw)
+        stats.update(more)
+        stats["agree_m"] = agree
+    if pair_dsms is not None:
+        pair_dsms.extend(per_pair)
+    cells = {id(c): int(np.isfinite(d.height).sum()) for c, d in per_pair}
+    pairs = []
+    for c in choices:
+        row = c.as_dict()
+        for rc, _, s in runs:
+            if rc is c:
+                row.update(s if isinstance(s, dict) else {"failed": s})
+                if id(c) in cells:
+                    row["cells_with_height"] = cells[id(c)]
+        pairs.append(row)
+    summary = {"images": len(images), "scene_height_m": h0, "satellite": satellite, "fusion": fusion, **stats,
+               "pairs": pairs, "pairs_used": len(done), "cells": int(dsm.height.size),
+               "cells_with_height": int(np.isfinite(dsm.height).sum()), "resolution_m": float(abs(grid.transform.a)),
+               "points": int(dsm.count.sum())}
+    return dsm, summary

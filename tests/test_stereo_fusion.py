@@ -1,0 +1,280 @@
+"""Multi-pair stereo (``geoortho.stereo.fusion``) and DEM-predicted disparity ranges (``geoortho.stereo.ranges``),
+against the synthetic scenes' true DSMs; the command line's pairs, reasons and one-line errors."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import rasterio
+from scipy.ndimage import map_coordinates
+
+from geoortho.cli import main
+
+SCENE = dict(width=320, height=240, focal_px=480, workers=1, seed=3, supersample=1, radiometry=False, n_gcp=0,
+             n_check=0)
+
+
+def _arrays(scene):
+    names = sorted(scene.images)
+    return ([scene.images[k] for k in names], [scene.models[k] for k in names], [scene.valid[k] for k in names])
+
+
+def _truth_on(scene, grid):
+    x, y = grid.xy()
+    r, c = scene.terrain.grid.rowcol(x.ravel(), y.ravel())
+    t = map_coordinates(scene.terrain.dsm, [r - 0.5, c - 0.5], order=1, mode="nearest").reshape(grid.shape)
+    return t, scene.terrain.building_mask_on(grid)
+
+
+@pytest.fixture(scope="module")
+def triplet(tmp_path_factory):
+    """Three images along one strip (70 % forward overlap): pairs 0-1, 1-2 (base/height 0.15) and 0-2 (0.29)."""
+    from geoortho.synthetic import make_scene, write_scene
+
+    scene = make_scene(n_images=3, **SCENE)
+    out = tmp_path_factory.mktemp("triplet")
+    write_scene(scene, out)
+    return scene, sorted((out / "images").glob("*.tif"))
+
+
+def _tower_terrain(make_terrain, side_m=3.0, tall_m=30.0):
+    from geoortho.synthetic.terrain import Building
+
+    def make(spec):
+        t = make_terrain(spec)
+        x, y = t.grid.xy()
+        cx, cy = 332_100.0, 7_399_900.0  # the block's centre: in both images
+        b = Building(cx - side_m / 2, cy - side_m / 2, cx + side_m / 2, cy + side_m / 2, 0.0, tall_m)
+        b = dataclasses.replace(b, roof_h_m=float(t.dtm[b.contains(x, y)].max()) + tall_m)
+        keep = tuple(o for o in t.buildings if not (o.xmin < b.xmax + 2 and o.xmax > b.xmin - 2
+                                                    and o.ymin < b.ymax + 2 and o.ymax > b.ymin - 2))
+        dsm = t.dtm.copy()
+        for o in keep + (b,):
+            dsm[o.contains(x, y)] = o.roof_h_m
+        return dataclasses.replace(t, dsm=dsm, buildings=keep + (b,))
+
+    return make
+
+
+@pytest.fixture(scope="module")
+def tower(tmp_path_factory):
+    """A pair whose scene has a 3 x 3 m tower 30 m tall (a third of the flying height) in the middle: too small for
+    the tie points to see, so outside their height range."""
+    import geoortho.synthetic.scene as scene_module
+    from geoortho.synthetic import make_scene, write_scene
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(scene_module, "make_terrain", _tower_terrain(scene_module.make_terrain))
+        scene = make_scene(n_images=2, **SCENE)
+    out = tmp_path_factory.mktemp("tower")
+    write_scene(scene, out)
+    return scene, sorted((out / "images").glob("*.tif")), out / "dsm.tif"
+
+
+def _run(capsys, *args):
+    with pytest.raises(SystemExit) as exc:
+        main(["stereo", *map(str, args)])
+    out = capsys.readouterr()
+    return exc.value.code, out.out, out.err
+
+
+# --- pure parts --------------------------------------------------------------------------------------------------
+
+def test_weighted_median_against_repetition():
+    from geoortho.stereo.dsm import grid_points
+    from geoortho.grid import GeoGrid
+
+    rng = np.random.default_rng(1)
+    grid = GeoGrid.from_bounds((500000.0, 7400000.0, 500004.0, 7400004.0), 1.0, "EPSG:32723")
+    x = rng.uniform(500000, 500004, 400)
+    y = rng.uniform(7400000, 7400004, 400)
+    h = rng.normal(760, 2, 400)
+    w = rng.integers(1, 4, 400)
+    from geoortho.crs import transform_xy
+
+    lon, lat = transform_xy("EPSG:32723", "EPSG:4326", x, y)
+    weighted = grid_points(lon, lat, h, resolution_m=1.0, grid=grid, weights=w)
+    repeated = grid_points(np.repeat(lon, w), np.repeat(lat, w), np.repeat(h, w), resolution_m=1.0, grid=grid)
+    np.testing.assert_allclose(weighted.height, repeated.height)
+    assert (weighted.count == grid_points(lon, lat, h, resolution_m=1.0, grid=grid).count).all()
+
+
+def test_fuse_dsms_agreement():
+    from geoortho.grid import GeoGrid
+    from geoortho.stereo.dsm import GriddedDSM
+    from geoortho.stereo.fusion import fuse_dsms
+
+    grid = GeoGrid.from_bounds((0.0, 0.0, 4.0, 1.0), 1.0, "EPSG:32723")
+    nan = np.nan
+    layers = [[10.0, 10.0, 10.0, nan], [10.2, 13.0, nan, nan], [9.9, 16.0, nan, nan]]
+    dsms = [GriddedDSM(grid, np.array([row]), np.array([[5, 5, 5, 0]]), np.array([[0.1, 0.1, 0.3, nan]]))
+            for row in layers]
+    fused, stats = fuse_dsms(dsms, agree_m=0.5)
+    # cell 0: all agree -> their median; cell 1: 10, 13, 16 around 13: only 13 within 0.5 m -> one pair agrees,
+    # rejected; cell 2: one pair only -> kept with its own spread; cell 3: nothing
+    np.testing.assert_allclose(fused.height[0, :3], [10.0, nan, 10.0])
+    assert np.isnan(fused.height[0, 3]) and fused.count[0].tolist() == [15, 0, 5, 0]
+    assert fused.spread[0, 2] == pytest.approx(0.3)
+    assert stats == {"cells_two_or_more_pairs": 2, "cells_one_pair": 1, "cells_rejected_by_agreement": 1}
+
+
+def test_tiled_sgm_finds_a_shift_outside_one_tiles_range():
+    """Two halves shifted by different disparities; the blocks' ranges say where each is; the tiles find both."""
+    from geoortho.stereo.ranges import BlockRanges, tiled_sgm
+
+    rng = np.random.default_rng(4)
+    tex = rng.uniform(0, 255, (96, 400)).astype(np.float32)
+    left = np.zeros((96, 320), np.float32)
+    right = np.zeros((96, 320), np.float32)
+    left[:, :160], right[:, :160] = tex[:, 40:200], tex[:, 50:210]  # left x = right x + 10: d = +10
+    left[:, 160:], right[:, 160:] = tex[:, 200:360], tex[:, 170:330]  # left x = right x - 30: d = -30
+    lo = np.array([[6.0] * 5 + [-34.0] * 5] * 3)
+    ranges = BlockRanges(lo, lo + 8, np.zeros(lo.shape + (2,)), 32)
+    d, tiles = tiled_sgm(left, right, ranges, tile_px=64, overlap_px=16)
+    assert {tuple(t["disparity_range"]) for t in tiles} >= {(6, 14), (-34, -26)}
+    assert np.isfinite(d[8:88, 60:140]).mean() > 0.9 and np.isfinite(d[8:88, 190:280]).mean() > 0.9
+    assert np.nanmedian(d[8:88, 60:140]) == pytest.approx(10, abs=0.05)
+    assert np.nanmedian(d[8:88, 190:280]) == pytest.approx(-30, abs=0.05)
+    one_range = BlockRanges(np.full(lo.shape, 6.0), np.full(lo.shape, 14.0), np.zeros(lo.shape + (2,)), 32)
+    d1, _ = tiled_sgm(left, right, one_range, tile_px=64, overlap_px=16)
+    assert not (np.abs(d1[8:88, 190:280] + 30) < 0.5).any()  # the tie points' one range misses the right half
+
+
+# --- pairs and fusion on the triplet -----------------------------------------------------------------------------
+
+def test_select_pairs_of_the_triplet(triplet):
+    from geoortho.stereo.fusion import scene_height, select_pairs
+
+    scene, _ = triplet
+    images, models, valids = _arrays(scene)
+    h0 = scene_height(models, images=images, valids=valids)
+    assert abs(h0 - scene.config.ground_h_m) < 3.0
+    pairs = select_pairs(models, h0)
+    geo = {(p.i, p.j): p for p in pairs}
+    assert geo[(0, 1)].overlap == pytest.approx(0.7, abs=0.05) and geo[(0, 2)].overlap == pytest.approx(0.4, abs=0.07)
+    # base 14.4 m (28.8 m) at 96 m: 0.15 (0.30)
+    assert geo[(0, 1)].base_to_height == pytest.approx(0.15, abs=0.01)
+    assert geo[(0, 2)].base_to_height == pytest.approx(0.30, abs=0.02)
+    assert all(p.selected for p in pairs)
+    one = select_pairs(models, h0, max_pairs_per_image=1)
+    assert [(p.i, p.j) for p in one if p.selected] == [(0, 2)]
+    assert all("already in 1 better pairs" in p.reason for p in one if not p.selected)
+    far = select_pairs(models, h0, min_overlap=0.5)
+    assert not geo_of(far)[(0, 2)].selected and "overlap 0.3" in geo_of(far)[(0, 2)].reason
+
+
+def geo_of(pairs):
+    return {(p.i, p.j): p for p in pairs}
+
+
+def test_fused_triplet_more_complete_and_no_less_accurate(triplet):
+    """Measured (seed 3): fused 16240 cells against the best pair's 11966 (1.36 x); on each pair's own cells the
+    fused median |dh| is 0.040 / 0.084 / 0.049 m against the pair's 0.047 / 0.103 / 0.071 m, the p90 0.22-0.59 m
+    against 0.50-0.63 m."""
+    from geoortho.stereo.fusion import fused_dsm
+
+    scene, _ = triplet
+    images, models, valids = _arrays(scene)
+    per_pair = []
+    dsm, summary = fused_dsm(images, models, valids=valids, pair_dsms=per_pair)
+    assert summary["fusion"] == "points" and summary["pairs_used"] == 3 and len(per_pair) == 3
+    truth, buildings = _truth_on(scene, dsm.grid)
+    err = np.abs(dsm.height - truth)
+    ok = np.isfinite(err)
+    best = max(int(np.isfinite(d.height).sum()) for _, d in per_pair)
+    assert ok.sum() > 1.25 * best
+    assert np.median(err[ok & ~buildings]) < 0.1  # half the GSD on open ground
+    for choice, d in per_pair:
+        e = np.abs(d.height - truth)
+        own = np.isfinite(e)
+        both = own & ok
+        assert both.sum() > 0.97 * own.sum()  # the fusion keeps (nearly) every cell a pair has
+        assert np.median(err[both]) <= np.median(e[own]) + 0.003, (choice, np.median(err[both]), np.median(e[own]))
+        assert np.percentile(err[both], 90) <= np.percentile(e[own], 90) + 0.02
+
+
+def test_cli_triplet_prints_every_pair_and_its_reason(triplet, tmp_path, capsys):
+    scene, paths = triplet
+    out, rep = tmp_path / "dsm.tif", tmp_path / "run.json"
+    code, stdout, err = _run(capsys, *paths, "-o", out, "--report", rep, "--max-pairs-per-image", "1")
+    assert code == 0, err
+    lines = stdout.strip().splitlines()
+    assert len(lines) == 4 and lines[-1].startswith("stereo: 1 pairs fused (points)")
+    assert f"pair {paths[0].name} + {paths[2].name}: selected: overlap 0.3" in stdout
+    assert stdout.count("not used: image ") == 2
+    summary = json.loads(rep.read_text())
+    assert [p["selected"] for p in summary["pairs"]] == [True, False, False]
+    assert summary["pairs"][0]["points"] > 10000
+    with rasterio.open(out) as ds:
+        assert ds.count == 3 and ds.tags()["VERTICAL_REFERENCE"] == "ellipsoid"
+        assert np.isfinite(ds.read(1)).sum() == summary["cells_with_height"]
+
+
+# --- DEM-predicted ranges -----------------------------------------------------------------------------------------
+
+def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_path, capsys):
+    """Measured: no tie point within 1 m of the roof (tie disparities 63..75 px, the roof's about 105 px); without
+    the DEM 0 of the tower's 64 cells within 1 m of its roof, with the DEM (its true DSM, margin 5 m) 42."""
+    from geoortho.stereo.pipeline import stereo_dsm
+
+    scene, paths, dem_path = tower
+    roof = scene.terrain.buildings[-1]
+    images, models, valids = _arrays(scene)
+    plain, s_plain = stereo_dsm(*images, *models, valid1=valids[0], valid2=valids[1], resolution_m=0.4)
+    out = tmp_path / "dsm.tif"
+    code, stdout, err = _run(capsys, *paths, "-o", out, "--res", "0.4", "--dem", dem_path, "--dem-vertical",
+                             "ellipsoid", "--report", tmp_path / "r.json")
+    assert code == 0, err
+    assert "disparities from the DEM" in stdout
+    s_dem = json.loads((tmp_path / "r.json").read_text())
+    # the premise: the roof is outside the range the tie points give
+    from geoortho.stereo.calibrated import calibrated_rectification, to_rectified
+
+    rect = calibrated_rectification(*models)
+    cx, cy = 0.5 * (roof.xmin + roof.xmax), 0.5 * (roof.ymin + roof.ymax)
+    from geoortho.crs import transform_xy
+
+    lon, lat = transform_xy(scene.terrain.grid.crs, "EPSG:4326", np.array([cx]), np.array([cy]))
+    u = [to_rectified(rect, m, k, *m.ground_to_image(lon, lat, np.array([roof.roof_h_m])))[0][0]
+         for k, m in enumerate(models)]
+    roof_d = u[0] - u[1]
+    assert roof_d > s_plain["disparity_range"][1] + 10 and s_dem["tie_disparity_range"] == s_plain["disparity_range"]
+    assert s_dem["disparity_range"][0] <= roof_d <= s_dem["disparity_range"][1]
+
+    def on_roof(height, grid):
+        x, y = grid.xy()
+        inside = roof.contains(x, y)
+        return int(inside.sum()), int((np.abs(height[inside] - roof.roof_h_m) < 1.0).sum())
+
+    n, matched_plain = on_roof(plain.height, plain.grid)
+    with rasterio.open(out) as ds:
+        from geoortho.grid import GeoGrid
+
+        grid = GeoGrid(scene.terrain.grid.crs, ds.transform, (ds.height, ds.width))
+        n_dem, matched_dem = on_roof(ds.read(1), grid)
+    assert n >= 40 and n_dem >= 40
+    assert matched_plain <= 0.05 * n and matched_dem >= 0.5 * n_dem
+    assert s_dem["cells_with_height"] >= s_plain["cells_with_height"]
+
+
+# --- the command line's errors -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case", ["one_image", "twice", "models", "margin", "cap", "overlap", "dem_missing",
+                                  "dem_vertical"])
+def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
+    _, paths = triplet
+    out = tmp_path / "d.tif"
+    args = {"one_image": ([paths[0]], "stereo takes two or more images"),
+            "twice": ([paths[0], paths[1], paths[0]], "an image is given twice"),
+            "models": ([*paths, "--model", str(paths[0]).replace(".tif", ".camera.json")],
+                       "--model is given once per image (3 times), got 1"),
+            "margin": ([*paths, "--dem-margin", "-1"], "--dem-margin must be >= 0"),
+            "cap": ([*paths, "--max-pairs-per-image", "0"], "--max-pairs-per-image must be at least 1"),
+            "overlap": ([*paths, "--min-overlap", "1.5"], "--min-overlap must be in [0, 1)"),
+            "dem_missing": ([*paths, "--dem", tmp_path / "nope.tif", "--dem-vertical", "ellipsoid"],
+                            "nope.tif: DEM file not found"),
+            "dem_vertical": ([*paths, "--dem", tower[2]], "state it with --dem-vertical")}[case]
+    code, stdout, err = _run(capsys, *args[0], "-o", out)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("geoortho: error:") and args[1] in err, err
+    assert not out.exists()
