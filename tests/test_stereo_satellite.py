@@ -101,8 +101,10 @@ def test_pointing_correction_removes_a_known_row_shift(pleiades):
 
 
 def test_pleiades_tile_stated_and_confirmed_by_tie_points(pleiades):
-    """One 256-px tile: its height range and pointing correction from SIFT tie points of the tile; the stated vertical
-    disparity is far below 0.1 px and the tie points' residual rows after the shift are at the matching noise."""
+    """One 256-px tile: its height range from SIFT tie points of the tile, its pointing correction from the same points
+    refined by least-squares matching (each with its precision, after an outlier test). The stated vertical
+    disparity is far below 0.1 px; the tie points' residual rows after the shift are below 0.1 px at the median, the
+    shift known to < 0.01 px, and the least-squares points are about twice as precise as the NCC-refined ones."""
     (a, b), (m1, m2), _ = pleiades
     tiles = epipolar_tile(a, b, m1, m2, (384, 384, 256, 256), (2200.0, 2450.0))
     assert len(tiles) == 1
@@ -110,12 +112,17 @@ def test_pleiades_tile_stated_and_confirmed_by_tie_points(pleiades):
     assert 2200 <= t.heights[0] < t.heights[1] <= 2450
     assert t.stated_vertical_px < 0.1
     p = t.pointing
-    assert p["corrected"] and p["ties"] >= 50
+    assert p["corrected"] and p["ties"] >= 150 and p["outliers"] < 0.1 * p["ties"]
     assert 0.4 < p["shift_px"] < 1.0  # the pair's relative pointing error here, about 0.7 px
-    assert p["after_median_abs_px"] < 0.15 and p["after_p95_abs_px"] < 0.5
-    assert p["after_median_abs_px"] < p["before_median_abs_px"] / 3
+    assert p["shift_se_px"] < 0.01 and p["sigma_v_median_px"] < 0.05
+    assert p["after_median_abs_px"] < 0.1 and p["after_rms_se_px"] < 0.01
+    assert p["after_median_abs_px"] < p["before_median_abs_px"] / 5
+    ncc = epipolar_tile(a, b, m1, m2, (384, 384, 256, 256), (2200.0, 2450.0), lsm_half_size=None)[0].pointing
+    assert p["after_median_abs_px"] < 0.7 * ncc["after_median_abs_px"]
+    assert abs(p["shift_px"] - ncc["shift_px"]) < 0.05
     s = tiles_summary(tiles)
     assert s["tiles"] == 1 and s["stated_vertical_max_px"] == t.stated_vertical_px
+    assert s["worst_tile_shift_se_px"] == p["shift_se_px"]
 
 
 def test_pleiades_tile_dsm_against_s2p(pleiades):

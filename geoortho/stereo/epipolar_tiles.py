@@ -177,28 +177,51 @@ def tile_geometry(model1, model2, window, heights, *, margin_px: int = 8, n: int
                         {"shift_px": 0.0, "ties": 0})
 
 
-def pointing_correction(tile: EpipolarTile, xy1, xy2, *, min_ties: int = 5) -> EpipolarTile:
-    """``tile`` with image 2 shifted vertically by the tie points' median rectified row difference (the pair's
-    relative pointing error in this tile), and their residual rows before / after in ``pointing``.
+def pointing_correction(tile: EpipolarTile, xy1, xy2, *, sigma_v=None, min_ties: int = 5) -> EpipolarTile:
+    """``tile`` with image 2 shifted vertically by the tie points' rectified row difference (the pair's relative
+    pointing error in this tile), and their residual rows before / after in ``pointing``.
 
-    ``xy1``, ``xy2`` (n, 2): tie points in the original images (independent of the models). With fewer than
-    ``min_ties`` the tile is returned uncorrected and ``pointing["corrected"]`` is False."""
+    ``xy1``, ``xy2`` (n, 2): tie points in the original images (independent of the models). Without ``sigma_v`` the
+    shift is the median row difference. With ``sigma_v`` (n,: each point's standard error of its row difference,
+    e.g. from least-squares matching) it is their weighted mean after an outlier test
+    (:func:`~geoortho.stereo.lsm.robust_mean`), with its standard error (``shift_se_px``), and the residual
+    statistics are the inliers': ``after_rms_px`` with its standard error and the points' own noise
+    (``noise_rms_px``: their standard errors scaled by the observed spread, ``sigma_scale``), what of the residual
+    is more than noise (``excess_rms_px``). With fewer than ``min_ties`` the tile is returned uncorrected and
+    ``pointing["corrected"]`` is False."""
     xy1, xy2 = np.asarray(xy1, float).reshape(-1, 2), np.asarray(xy2, float).reshape(-1, 2)
     _, v1 = apply_affine(tile.A1, *xy1.T)
     _, v2 = apply_affine(tile.A2, *xy2.T)
     dv = v1 - v2
-    dv = dv[np.isfinite(dv)]
-    if dv.size < min_ties:
-        return replace(tile, pointing={"shift_px": 0.0, "ties": int(dv.size), "corrected": False})
-    shift = float(np.median(dv))
-    res = np.abs(dv - shift)
+    keep = np.isfinite(dv)
+    if keep.sum() < min_ties:
+        return replace(tile, pointing={"shift_px": 0.0, "ties": int(keep.sum()), "corrected": False})
+    info = {"before_median_abs_px": float(np.median(np.abs(dv[keep]))),
+            "before_p95_abs_px": float(np.percentile(np.abs(dv[keep]), 95))}
+    if sigma_v is None:
+        shift = float(np.median(dv[keep]))
+        res = np.abs(dv[keep] - shift)
+        info.update({"ties": int(keep.sum())})
+    else:
+        from .lsm import robust_mean
+
+        sv = np.asarray(sigma_v, float)
+        shift, se, inl, scale = robust_mean(dv, sv)
+        if inl.sum() < min_ties:
+            return replace(tile, pointing={"shift_px": 0.0, "ties": int(inl.sum()), "corrected": False})
+        r = dv[inl] - shift
+        res = np.abs(r)
+        rms = float(np.sqrt(np.mean(r * r)))
+        noise = float(np.sqrt(np.mean((scale * sv[inl]) ** 2)))
+        info.update({"ties": int(inl.sum()), "outliers": int(keep.sum() - inl.sum()), "shift_se_px": se,
+                     "sigma_v_median_px": float(np.median(sv[inl])), "sigma_scale": scale,
+                     "after_rms_px": rms, "after_rms_se_px": rms / float(np.sqrt(2.0 * max(1, inl.sum() - 1))),
+                     "noise_rms_px": noise, "formal_noise_rms_px": float(np.sqrt(np.mean(sv[inl] ** 2))),
+                     "excess_rms_px": float(np.sqrt(max(0.0, rms * rms - float(np.mean(sv[inl] ** 2)))))})
     A2 = tile.A2.copy()
     A2[1, 2] += shift
-    info = {"shift_px": shift, "ties": int(dv.size), "corrected": True,
-            "before_median_abs_px": float(np.median(np.abs(dv))),
-            "before_p95_abs_px": float(np.percentile(np.abs(dv), 95)),
-            "after_median_abs_px": float(np.median(res)), "after_p95_abs_px": float(np.percentile(res, 95)),
-            "after_max_abs_px": float(res.max())}
+    info.update({"shift_px": shift, "corrected": True, "after_median_abs_px": float(np.median(res)),
+                 "after_p95_abs_px": float(np.percentile(res, 95)), "after_max_abs_px": float(res.max())})
     return replace(tile, A2=A2, pointing=info)
 
 

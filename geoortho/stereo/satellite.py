@@ -19,6 +19,7 @@ import numpy as np
 from .dsm import GriddedDSM, grid_points, triangulate
 from .epipolar_tiles import (EpipolarError, EpipolarTile, apply_affine, pointing_correction, resample_tile,
                              tile_geometry)
+from .lsm import lsm_refine
 from .sgm import refine_lk, sgm
 from .ties import pair_tie_points
 
@@ -28,7 +29,7 @@ from .ties import pair_tie_points
 SATELLITE_SGM = {"p1": 16.0, "p2": 128.0}
 
 __all__ = ["SATELLITE_SGM", "common_footprint", "dsm_difference", "epipolar_tile", "epipolar_tiles",
-           "half_pixel_points", "is_central", "satellite_dsm", "tiles_summary"]
+           "half_pixel_points", "is_central", "lsm_ties", "satellite_dsm", "tiles_summary"]
 
 
 def _grey(a, valid):
@@ -76,11 +77,34 @@ def _tile_heights(model1, model2, xy1, xy2, pair_range, margin_m, min_ties):
     return pair_range
 
 
+def lsm_ties(g1, g2, tile: EpipolarTile, xy1, xy2, *, half_size: int = 15):
+    """Tie points of a tile refined by least-squares matching (:func:`~geoortho.stereo.lsm.lsm_refine`) on the
+    original images, the affine restricted to the tile's epipolar direction and started from its local affine
+    geometry: ``(xy1, xy2, sigma_v)`` of the points that pass the matching's tests, ``sigma_v`` the standard error of
+    each point's rectified row difference (px)."""
+    xy1, xy2 = np.asarray(xy1, float).reshape(-1, 2), np.asarray(xy2, float).reshape(-1, 2)
+    if xy1.shape[0] == 0:
+        return xy1, xy2, np.zeros(0)
+    M = np.linalg.inv(tile.A2[:2, :2])
+    pad = 2 * half_size + 8  # image 2 cropped around the points (the spline coefficients of a part only)
+    H2, W2 = g2.shape
+    a0, b0 = max(0, int(xy2[:, 0].min()) - pad), max(0, int(xy2[:, 1].min()) - pad)
+    a1, b1 = min(W2, int(xy2[:, 0].max()) + pad), min(H2, int(xy2[:, 1].max()) + pad)
+    res = lsm_refine(g1, g2[b0:b1, a0:a1], xy1, xy2 - [a0, b0], jacobian=M @ tile.A1[:2, :2], along=M[:, 0],
+                     half_size=half_size)
+    a = tile.A2[1, :2]
+    sv = np.sqrt(np.einsum("i,nij,j->n", a, res.cov2, a))
+    ok = res.ok & np.isfinite(sv)
+    return res.xy1[ok], res.xy2[ok] + [a0, b0], sv[ok]
+
+
 def epipolar_tile(g1, g2, model1, model2, window, pair_range, *, margin_m: float = 20.0, min_ties: int = 8,
-                  max_vertical_px: float = 0.1, min_tile_px: int = 128) -> list[EpipolarTile]:
+                  max_vertical_px: float = 0.1, min_tile_px: int = 128, lsm_half_size: int | None = 15
+                  ) -> list[EpipolarTile]:
     """The tile ``window = (col0, row0, cols, rows)`` of image 1 (grey float images ``g1``, ``g2``, NaN where
-    invalid): its tie points, height range (``pair_range`` if too few), geometry and pointing correction; split in
-    four while its stated vertical disparity exceeds ``max_vertical_px``. Options as :func:`epipolar_tiles`."""
+    invalid): its tie points, height range (``pair_range`` if too few), geometry and pointing correction (from the
+    tie points refined by least-squares matching, unless ``lsm_half_size`` is None); split in four while its stated
+    vertical disparity exceeds ``max_vertical_px``. Options as :func:`epipolar_tiles`."""
     xy1, xy2 = _crop_ties(g1, g2, model1, model2, window, pair_range)
     heights = _tile_heights(model1, model2, xy1, xy2, pair_range, margin_m, min_ties)
     tile = tile_geometry(model1, model2, window, heights)
@@ -91,8 +115,11 @@ def epipolar_tile(g1, g2, model1, model2, window, pair_range, *, margin_m: float
                 (c0 + w2, r0 + h2, nc - w2, nr - h2)]
         return [t for s in subs for t in epipolar_tile(g1, g2, model1, model2, s, pair_range, margin_m=margin_m,
                                                      min_ties=min_ties, max_vertical_px=max_vertical_px,
-                                                     min_tile_px=min_tile_px)]
-    return [pointing_correction(tile, xy1, xy2, min_ties=min_ties)]
+                                                     min_tile_px=min_tile_px, lsm_half_size=lsm_half_size)]
+    if lsm_half_size is None:
+        return [pointing_correction(tile, xy1, xy2, min_ties=min_ties)]
+    p1, p2, sv = lsm_ties(g1, g2, tile, xy1, xy2, half_size=lsm_half_size)
+    return [pointing_correction(tile, p1, p2, sigma_v=sv, min_ties=min_ties)]
 
 
 def _pair_range(g1, g2, model1, model2, margin_m):
@@ -110,7 +137,7 @@ def _pair_range(g1, g2, model1, model2, margin_m):
 
 def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, heights=None, valid1=None, valid2=None,
                    margin_m: float = 20.0, min_ties: int = 8, max_vertical_px: float = 0.1,
-                   min_tile_px: int = 128) -> list[EpipolarTile]:
+                   min_tile_px: int = 128, lsm_half_size: int | None = 15) -> list[EpipolarTile]:
     """The pair's epipolar tiles (see the module docstring).
 
     Parameters
@@ -129,6 +156,10 @@ def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, height
         Fewest tie points of a tile for its own height range and pointing correction.
     max_vertical_px : float
         A tile whose stated vertical disparity is larger is split in four (while its sides are ``>= 2 min_tile_px``).
+    lsm_half_size : int or None
+        The tie points of the pointing correction are refined by least-squares matching with templates of
+        ``2 lsm_half_size + 1`` px (:func:`lsm_ties`), each with its precision, and an outlier test; None: the
+        NCC-refined SIFT points as they are, the shift their median.
     """
     g1, g2 = _grey(image1, valid1), _grey(image2, valid2)
     pair_range = tuple(float(v) for v in heights) if heights is not None else _pair_range(g1, g2, model1, model2,
@@ -136,12 +167,13 @@ def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, height
     tiles = []
     for w in _windows(g1.shape, tile_px):
         tiles += epipolar_tile(g1, g2, model1, model2, w, pair_range, margin_m=margin_m, min_ties=min_ties,
-                           max_vertical_px=max_vertical_px, min_tile_px=min_tile_px)
+                               max_vertical_px=max_vertical_px, min_tile_px=min_tile_px, lsm_half_size=lsm_half_size)
     return tiles
 
 
 def tiles_summary(tiles) -> dict:
-    """The tiles' stated vertical disparities and their tie points' residuals after the pointing correction."""
+    """The tiles' stated vertical disparities and their tie points' residuals after the pointing correction (and,
+    with least-squares tie points, the worst tile's standard error of the shift and the points' precision)."""
     stated = np.array([t.stated_vertical_px for t in tiles])
     corr = [t.pointing for t in tiles if t.pointing.get("corrected")]
     out = {"tiles": len(tiles), "stated_vertical_max_px": float(stated.max()),
@@ -151,6 +183,10 @@ def tiles_summary(tiles) -> dict:
                     "shift_px": [float(min(p["shift_px"] for p in corr)), float(max(p["shift_px"] for p in corr))],
                     "worst_tile_after_median_abs_px": float(max(p["after_median_abs_px"] for p in corr)),
                     "worst_tile_after_p95_abs_px": float(max(p["after_p95_abs_px"] for p in corr))})
+        if all("shift_se_px" in p for p in corr):  # least-squares tie points: their precision
+            out.update({"worst_tile_shift_se_px": float(max(p["shift_se_px"] for p in corr)),
+                        "outliers": int(sum(p["outliers"] for p in corr)),
+                        "sigma_v_median_px": float(np.median([p["sigma_v_median_px"] for p in corr]))})
     return out
 
 
