@@ -44,6 +44,19 @@ def test_balance_recovers_a_long_strip_without_drift():
     assert abs(np.mean(-corr.offset[:, 0] / corr.gain[:, 0])) < 1e-6
 
 
+def test_balance_dense_solve_equals_the_sparse_one(monkeypatch):
+    """Small blocks solve the same normal equations dense (no SciPy sparse import); the answers agree."""
+    rng = np.random.default_rng(3)
+    g = 1 + rng.uniform(-0.2, 0.2, 12)
+    o = rng.uniform(-15, 15, 12)
+    samples = _strip_samples(g, o)
+    dense = balance.solve(samples, 12, 1)
+    monkeypatch.setattr(balance, "MAX_DENSE_UNKNOWNS", 0)
+    sparse = balance.solve(samples, 12, 1)
+    np.testing.assert_allclose(dense.gain, sparse.gain, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(dense.offset, sparse.offset, rtol=0, atol=1e-8)
+
+
 def test_balance_rejects_outliers():
     g, o = np.array([1.1, 0.9]), np.array([5.0, -5.0])
     s = _strip_samples(g, o, n=2000)
@@ -121,6 +134,51 @@ def test_graph_cut_respects_validity_and_band():
     moved = opt != init
     d = ndimage.distance_transform_edt(~seams.label_boundaries(init))
     assert (d[moved] <= 5).all()
+
+
+def _gather_by_layer(layers, lab, rr, cc):
+    """What the cut gathered before the feature stack: per label, features ``(k, n)`` and validity, zero and
+    invalid outside the layer's box and for label -1."""
+    by_index = {ly.index: ly for ly in layers}
+    k = layers[0].features.shape[0]
+    out, ok = np.zeros((k, lab.size), np.float32), np.zeros(lab.size, bool)
+    for n, (i, r, c) in enumerate(zip(lab, rr, cc)):
+        if i < 0:
+            continue
+        ly = by_index[int(i)]
+        r, c = r - ly.row_off, c - ly.col_off
+        if 0 <= r < ly.shape[0] and 0 <= c < ly.shape[1]:
+            out[:, n] = ly.features[:, r, c]
+            ok[n] = ly.valid[r, c]
+    return out, ok
+
+
+def test_feature_stack_gathers_exactly_what_each_layer_holds():
+    rng = np.random.default_rng(5)
+    layers = []
+    for i, (r0, c0, h, w) in enumerate([(0, 0, 30, 40), (10, 25, 35, 30), (22, 5, 20, 20)]):
+        data = rng.uniform(0, 200, (3, h, w)).astype(np.float32)
+        valid = rng.random((h, w)) > 0.1
+        layers.append(seams.Layer(2 * i + 1, r0, c0, data, valid, rng.random((h, w)).astype(np.float32)))
+    seams.compute_features(layers)
+    before = [ly.features.copy() for ly in layers]
+    lab_a, lab_b = rng.choice([-1, 1, 3, 5], 4000), rng.choice([-1, 1, 3, 5], 4000)
+    rr, cc = rng.integers(-3, 60, 4000), rng.integers(-3, 62, 4000)  # inside and outside the boxes
+    want_a, want_b = _gather_by_layer(layers, lab_a, rr, cc), _gather_by_layer(layers, lab_b, rr, cc)
+    stack = seams.FeatureStack(layers)
+    for ly, f in zip(layers, before):  # the layers' features are now views of the stack: same values
+        np.testing.assert_array_equal(ly.features, f)
+    fa, oka = stack.gather(lab_a, rr, cc)
+    fb, okb = stack.gather(lab_b, rr, cc)
+    np.testing.assert_array_equal(fa.T, want_a[0])
+    np.testing.assert_array_equal(oka, want_a[1])
+    np.testing.assert_array_equal(fb.T, want_b[0])
+    # the per-edge difference: bit for bit the band-major mean the cut took before
+    np.testing.assert_array_equal(seams._mean_abs(fa, fb), np.abs(want_a[0] - want_b[0]).mean(axis=0))
+    # nadir cost: the layer's own where labelled inside its box, 0 for label -1
+    lab, rr, cc = np.array([1, 3, 5, -1]), np.array([3, 12, 30, 4]), np.array([4, 30, 10, 4])
+    want = [layers[0].nadir[3, 4], layers[1].nadir[2, 5], layers[2].nadir[8, 5], 0.0]
+    np.testing.assert_array_equal(stack.nadir(lab, rr, cc), np.array(want, np.float32).astype(np.float64))
 
 
 def test_height_above_ground_finds_buildings():

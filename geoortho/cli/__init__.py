@@ -18,20 +18,45 @@ from ..plugins import load_plugins
 
 
 class _LazyGroup(click.Group):
-    """A group whose built-in commands are imported only when used (``--help`` imports them all)."""
+    """A group whose built-in commands are imported only when used (``--help`` imports them all), and whose
+    plugins (with a :class:`_DeferredRegistry`) load when a command asks for them or a name is not built in."""
 
-    def __init__(self, *args, lazy: dict[str, str], **kwargs):
+    def __init__(self, *args, lazy: dict[str, str], deferred=None, **kwargs):
         super().__init__(*args, **kwargs)
         self._lazy = lazy
+        self._deferred = deferred
 
     def list_commands(self, ctx):
+        if self._deferred is not None:
+            self._deferred.get()
         return sorted(set(self.commands) | set(self._lazy))
 
     def get_command(self, ctx, name):
         if name not in self.commands and name in self._lazy:
             module = importlib.import_module(self._lazy[name])
             self.add_command(module.command, name)
+        elif name not in self.commands and self._deferred is not None:
+            self._deferred.get()
         return self.commands.get(name)
+
+
+class _DeferredRegistry:
+    """The plugin registry, loaded (and the plugins' commands added to ``group``) on first use: a built-in command
+    that never asks for it, such as ``mosaic`` without ``--model``, starts without importing any plugin."""
+
+    def __init__(self):
+        self._registry = None
+        self.group = None
+
+    def get(self):
+        if self._registry is None:
+            self._registry = load_plugins()
+            if self.group is not None:
+                self._registry.add_commands(self.group)
+        return self._registry
+
+    def __getattr__(self, name):
+        return getattr(self.get(), name)
 
 
 def _builtin_commands() -> dict[str, str]:
@@ -41,10 +66,12 @@ def _builtin_commands() -> dict[str, str]:
 
 
 def build_cli(registry=None) -> click.Group:
-    """The top-level command group, with built-in and plugin commands."""
-    registry = registry or load_plugins()
+    """The top-level command group, with built-in and plugin commands (without ``registry``, the plugins load when
+    first needed: :class:`_DeferredRegistry`)."""
+    deferred = _DeferredRegistry() if registry is None else None
+    registry = deferred if registry is None else registry
 
-    @click.group(cls=_LazyGroup, lazy=_builtin_commands(),
+    @click.group(cls=_LazyGroup, lazy=_builtin_commands(), deferred=deferred,
                  context_settings={"help_option_names": ["-h", "--help"]})
     @click.version_option(package_name="geoortho")
     @click.option("--debug", is_flag=True, expose_value=False,
@@ -58,7 +85,10 @@ def build_cli(registry=None) -> click.Group:
         """
         ctx.obj = registry
 
-    registry.add_commands(cli)  # plugins' commands (register_commands), each plugin on its own
+    if deferred is None:
+        registry.add_commands(cli)  # plugins' commands (register_commands), each plugin on its own
+    else:
+        deferred.group = cli
     return cli
 
 

@@ -15,8 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, sparse
-from scipy.sparse.linalg import spsolve
+from scipy import ndimage
 
 from ..errors import ConfigError
 
@@ -25,6 +24,9 @@ MAX_SAMPLES_PER_PAIR = 20000
 #: beyond 2500 pairs (float32), not a grid per image.
 MAX_SAMPLES_TOTAL = 500_000
 MIN_SAMPLES_PER_PAIR = 200
+#: Up to this many unknowns (two per image and band, plus the gauge's two) the normal equations are solved dense:
+#: the same system, and no SciPy sparse package to load (a tenth of a second) for a block of a few dozen images.
+MAX_DENSE_UNKNOWNS = 200
 
 
 @dataclass(frozen=True)
@@ -148,8 +150,9 @@ def solve(samples: dict, images: int, bands: int, *, prior: float = 1e-6, reject
 
 
 def _solve_band(pairs, images, prior):
-    """Normal equations of every pair (4 x 4 blocks), the prior and the exact gauge, solved sparse: time and memory
-    grow with the number of pairs, not the square of the number of images."""
+    """Normal equations of every pair (4 x 4 blocks), the prior and the exact gauge, solved sparse beyond
+    :data:`MAX_DENSE_UNKNOWNS` unknowns: time and memory grow with the number of pairs, not the square of the
+    number of images."""
     n = 2 * images
     rows, cols, vals = [], [], []
     for (i, j), (a, b) in pairs.items():
@@ -172,11 +175,25 @@ def _solve_band(pairs, images, prior):
     rows += [k, np.full(images, n), 2 * np.arange(images), np.full(images, n + 1), 2 * np.arange(images) + 1]
     cols += [k, 2 * np.arange(images), np.full(images, n), 2 * np.arange(images) + 1, np.full(images, n + 1)]
     vals += [np.full(n, prior), g, g, g, g]
-    K = sparse.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n + 2, n + 2))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     f = np.zeros(n + 2)
     f[0:n:2] = prior
     f[n] = 1.0
-    sol = spsolve(K, f)
+    if n + 2 <= MAX_DENSE_UNKNOWNS:
+        K = np.zeros((n + 2, n + 2))
+        np.add.at(K, (rows, cols), vals)
+        try:
+            sol = np.linalg.solve(K, f)
+        except np.linalg.LinAlgError:
+            sol = np.full(n + 2, np.nan)
+    else:
+        from scipy import sparse
+        from scipy.sparse.linalg import spsolve
+
+        K = sparse.csc_matrix((vals, (rows, cols)), shape=(n + 2, n + 2))
+        sol = spsolve(K, f)
+        if not np.all(np.isfinite(sol)):
+            K = K.toarray()
     if not np.all(np.isfinite(sol)):  # singular (cannot happen with the prior): the least-squares answer
-        sol = np.linalg.lstsq(K.toarray(), f, rcond=None)[0]
+        sol = np.linalg.lstsq(K, f, rcond=None)[0]
     return sol[:n]

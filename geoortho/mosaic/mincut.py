@@ -7,8 +7,6 @@ seam corridors' graphs) when it is installed, else :func:`scipy.sparse.csgraph.m
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_array
-from scipy.sparse.csgraph import breadth_first_order, maximum_flow
 
 try:
     import maxflow as _maxflow
@@ -37,6 +35,14 @@ def min_cut(n: int, u, v, k, delta) -> np.ndarray:
         g.add_grid_tedges(nodes, np.maximum(d, 0), np.maximum(-d, 0))
         g.maxflow()
         return g.get_grid_segments(nodes).astype(bool)
+    return _scipy_cut(n, u, v, k, d)
+
+
+def _scipy_cut(n, u, v, k, d):
+    """The same cut by SciPy's Dinic (imported here: SciPy's sparse package is a tenth of a second to load)."""
+    from scipy.sparse import csr_array
+    from scipy.sparse.csgraph import breadth_first_order, maximum_flow
+
     s, t = n, n + 1
     pos = d > 0
     idx = np.arange(n)

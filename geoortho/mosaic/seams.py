@@ -210,46 +210,79 @@ def compute_features(layers: list[Layer], scale: float | None = None) -> float:
     return scale
 
 
-def _groups(lab):
-    """(label, indices) for every label in ``lab``, in one sort."""
-    if lab.size == 0:
-        return []
-    if lab[0] == lab[-1] and (lab == lab[0]).all():  # one label (the expansion's alpha): no sort
-        return [(int(lab[0]), np.arange(lab.size))]
-    order = np.argsort(lab, kind="stable")
-    cuts = np.flatnonzero(np.diff(lab[order])) + 1
-    return [(int(lab[g[0]]), g) for g in np.split(order, cuts)]
+class FeatureStack:
+    """Every layer's features, validity and nadir cost in flat pixel-major arrays, gathered at any seam-grid pixels
+    by one fancy index (no per-label grouping): the cut's inner loop.
+
+    The layers' ``features`` become views into the stack (same values, ``(k, rows, cols)``), so the cut holds one
+    copy. A last row, invalid with zero features, stands for label -1 and for pixels outside a layer's box.
+    """
+
+    def __init__(self, layers: list[Layer]):
+        k = layers[0].features.shape[0]
+        sizes = [ly.valid.size for ly in layers]
+        self.n = int(sum(sizes))
+        self.features = np.zeros((self.n + 1, k), np.float32)
+        self.valid = np.zeros(self.n + 1, bool)
+        self.nadir_cost = np.zeros(self.n + 1, np.float32)
+        top = max(ly.index for ly in layers)
+        self.lut = np.full(top + 2, len(layers), np.int64)  # label + 1 -> position; -1 (and gaps) -> the last row
+        # per position (one more: the sentinel, an empty box at the last row)
+        self.ro = np.zeros(len(layers) + 1, np.int64)
+        self.co = np.zeros(len(layers) + 1, np.int64)
+        self.h = np.zeros(len(layers) + 1, np.int64)
+        self.w = np.zeros(len(layers) + 1, np.int64)
+        self.base = np.full(len(layers) + 1, self.n, np.int64)
+        at = 0
+        for j, ly in enumerate(layers):
+            h, w = ly.shape
+            self.lut[ly.index + 1] = j
+            self.ro[j], self.co[j], self.h[j], self.w[j], self.base[j] = ly.row_off, ly.col_off, h, w, at
+            block = self.features[at:at + h * w].reshape(h, w, k)
+            block[...] = np.moveaxis(ly.features, 0, -1)
+            ly.features = block.transpose(2, 0, 1)  # a view: the layer's own array can go
+            self.valid[at:at + h * w] = ly.valid.ravel()
+            if ly.nadir is not None:
+                self.nadir_cost[at:at + h * w] = ly.nadir.ravel()
+            at += h * w
+
+    def _flat(self, lab, rr, cc):
+        j = self.lut[np.asarray(lab) + 1]
+        r = rr - self.ro[j]
+        c = cc - self.co[j]
+        inside = (r >= 0) & (c >= 0) & (r < self.h[j]) & (c < self.w[j])
+        return np.where(inside, self.base[j] + r * self.w[j] + c, self.n)
+
+    def gather(self, lab, rr, cc):
+        """Features ``(n, k)`` and validity ``(n,)`` of layers ``lab`` at seam-grid pixels ``(rr, cc)``."""
+        flat = self._flat(lab, rr, cc)
+        return self.features[flat], self.valid[flat]
+
+    def nadir(self, lab, rr, cc):
+        """Nadir cost (float64) of layers ``lab`` at ``(rr, cc)``; 0 for label -1."""
+        return self.nadir_cost[self._flat(lab, rr, cc)].astype(np.float64)
 
 
-def _gather(by_index, lab, rr, cc):
-    """Features (k, n) and validity (n) of layers ``lab`` at seam-grid pixels (rr, cc)."""
-    k = next(iter(by_index.values())).features.shape[0]
-    out = np.zeros((k, lab.size), np.float32)
-    ok = np.zeros(lab.size, bool)
-    for i, g in _groups(lab):
-        if i < 0:
-            continue
-        ly = by_index[i]
-        r = rr[g] - ly.row_off
-        c = cc[g] - ly.col_off
-        inside = (r >= 0) & (c >= 0) & (r < ly.shape[0]) & (c < ly.shape[1])
-        idx = g[inside]
-        out[:, idx] = ly.features[:, r[inside], c[inside]]
-        ok[idx] = ly.valid[r[inside], c[inside]]
-    return out, ok
+def _mean_abs(fa, fb):
+    """Mean over the features (columns) of ``|fa - fb|``, float32: the same sums and division as numpy's ``mean``
+    over the first axis of features stored band-major (so the labels do not change by a rounding)."""
+    d = np.abs(fa - fb)
+    s = d[:, 0].copy()
+    for j in range(1, d.shape[1]):
+        s += d[:, j]
+    return np.true_divide(s, np.intp(d.shape[1]), out=s, casting="unsafe")
 
 
-def _diff(by_index, la, lb, rr, cc):
-    fa, oka = _gather(by_index, la, rr, cc)
-    fb, okb = _gather(by_index, lb, rr, cc)
-    d = np.abs(fa - fb).mean(axis=0)
-    return np.where(oka & okb, d, np.nan)
+def _diff(stack, la, lb, rr, cc):
+    fa, oka = stack.gather(la, rr, cc)
+    fb, okb = stack.gather(lb, rr, cc)
+    return np.where(oka & okb, _mean_abs(fa, fb), np.nan)
 
 
-def edge_costs(by_index, la, lb, p, q, hag, weights: SeamWeights):
+def edge_costs(stack, la, lb, p, q, hag, weights: SeamWeights):
     """Seam cost of cutting between labels ``la`` (at p's side) and ``lb`` on edges p-q (0 where equal)."""
-    dp = _diff(by_index, la, lb, *p)
-    dq = _diff(by_index, la, lb, *q)
+    dp = _diff(stack, la, lb, *p)
+    dq = _diff(stack, la, lb, *q)
     both = np.stack([dp, dq])
     n = np.sum(np.isfinite(both), axis=0)
     d = np.where(n > 0, np.nansum(both, axis=0) / np.maximum(n, 1), 1.0)
@@ -266,7 +299,7 @@ def _pair_cost(at, x, y, lx, ly, h, weights: SeamWeights):
     ds = []
     for e in ("P", "Q"):
         (fx, okx), (fy, oky) = at[(x, e)], at[(y, e)]
-        ds.append(np.where(okx & oky, np.abs(fx - fy).mean(axis=0), np.nan))
+        ds.append(np.where(okx & oky, _mean_abs(fx, fy), np.nan))
     both = np.stack(ds)
     n = np.sum(np.isfinite(both), axis=0)
     d = np.where(n > 0, np.nansum(both, axis=0) / np.maximum(n, 1), 1.0)
@@ -276,17 +309,7 @@ def _pair_cost(at, x, y, lx, ly, h, weights: SeamWeights):
     return np.where((lx == ly) | (lx < 0) | (ly < 0), 0.0, cost)
 
 
-def _nadir_at(by_index, lab, rr, cc):
-    out = np.zeros(lab.size, np.float64)
-    for i, g in _groups(lab):
-        if i < 0:
-            continue
-        ly = by_index[i]
-        out[g] = ly.nadir[rr[g] - ly.row_off, cc[g] - ly.col_off]
-    return out
-
-
-def _expand(labels, band, alpha: Layer, by_index, hag, weights):
+def _expand(labels, band, alpha: Layer, stack: FeatureStack, hag, weights):
     """One alpha-expansion move for layer ``alpha``; updates ``labels`` in place, returns pixels switched."""
     R, C = labels.shape
     r0 = max(0, alpha.row_off - 1)
@@ -308,7 +331,7 @@ def _expand(labels, band, alpha: Layer, by_index, hag, weights):
     ar, ac = np.nonzero(active)
     lp = L[ar, ac]
     la = np.full(n_act, a)
-    delta += weights.nadir * (_nadir_at(by_index, la, ar + r0, ac + c0) - _nadir_at(by_index, lp, ar + r0, ac + c0))
+    delta += weights.nadir * (stack.nadir(la, ar + r0, ac + c0) - stack.nadir(lp, ar + r0, ac + c0))
     us, vs, ks = [], [], []
     H, W = L.shape
     for dr, dc in ((0, 1), (1, 0)):
@@ -327,7 +350,7 @@ def _expand(labels, band, alpha: Layer, by_index, hag, weights):
         P = (pr + r0, pc + c0)
         Q = (qr + r0, qc + c0)
         # each image's features at both ends, gathered once for the three label pairs
-        at = {(n, e): _gather(by_index, lab, *pt) for n, lab in (("p", Lp), ("a", La), ("q", Lq))
+        at = {(n, e): stack.gather(lab, *pt) for n, lab in (("p", Lp), ("a", La), ("q", Lq))
               for e, pt in (("P", P), ("Q", Q))}
         h = None if hag is None else 0.5 * (hag[P] + hag[Q])
         A = _pair_cost(at, "p", "q", Lp, Lq, h, weights)
@@ -392,11 +415,11 @@ def valid_or(labels, layers, fallback):
 
 def cut(labels, layers, hag, band, weights, cycles):
     """Alpha-expansion over every layer, ``cycles`` passes (fewer when nothing changes), within ``band``; in place."""
-    by_index = {ly.index: ly for ly in layers}
+    stack = FeatureStack(layers)
     for _ in range(int(cycles)):
         changed = 0
         for ly in layers:
-            changed += _expand(labels, band, ly, by_index, hag, weights)
+            changed += _expand(labels, band, ly, stack, hag, weights)
         if changed == 0:
             break
     return labels
@@ -450,15 +473,15 @@ def optimize_labels(labels: np.ndarray, layers: list[Layer], *, hag: np.ndarray 
 
 def seam_energy(labels, layers, hag=None, weights: SeamWeights = SeamWeights()) -> float:
     """The energy :func:`optimize_labels` minimizes (for tests and diagnostics)."""
-    by_index = {ly.index: ly for ly in layers}
+    stack = FeatureStack(layers)
     e = 0.0
     rr, cc = np.nonzero(labels >= 0)
-    e += weights.nadir * _nadir_at(by_index, labels[rr, cc], rr, cc).sum()
+    e += weights.nadir * stack.nadir(labels[rr, cc], rr, cc).sum()
     R, C = labels.shape
     for dr, dc in ((0, 1), (1, 0)):
         pr, pc = np.nonzero(np.ones((R - dr, C - dc), bool))
         qr, qc = pr + dr, pc + dc
         lp, lq = labels[pr, pc], labels[qr, qc]
         m = (lp != lq) & (lp >= 0) & (lq >= 0)
-        e += edge_costs(by_index, lp[m], lq[m], (pr[m], pc[m]), (qr[m], qc[m]), hag, weights).sum()
+        e += edge_costs(stack, lp[m], lq[m], (pr[m], pc[m]), (qr[m], qc[m]), hag, weights).sum()
     return float(e)

@@ -32,7 +32,6 @@ from scipy import ndimage
 
 from ..errors import ConfigError, InputFileError
 from ..grid import GeoGrid
-from ..ortho.quality import BANDS
 from .inputs import GDAL_IO, OrthoSource
 
 #: The ortho tag naming its quality file (relative to the ortho's folder).
@@ -41,7 +40,19 @@ TAG = "GEOORTHO_QUALITY"
 #: its nadir cost is raised by NEAR_HIDDEN_COST (the cost of a view angle of 45 degrees is 1).
 NEAR_HIDDEN_PX = 2
 NEAR_HIDDEN_COST = 4.0
-_OCCLUDED, _VIEW_ANGLE = BANDS.index("occluded") + 1, BANDS.index("view_angle_deg") + 1
+
+
+def _bands() -> tuple:
+    """The quality file's band names (:data:`geoortho.ortho.quality.BANDS`), imported when a quality file is read
+    (importing :mod:`geoortho.ortho` loads the whole ortho engine, which a mosaic without quality layers never uses)."""
+    from ..ortho.quality import BANDS
+
+    return BANDS
+
+
+def _band(name: str) -> int:
+    """1-based band of the quality file holding ``name``."""
+    return _bands().index(name) + 1
 
 
 def unseen_code(index_nodata: int) -> int:
@@ -175,11 +186,13 @@ def _exists(path):
 
 
 def _checked(q: QualitySource, ortho) -> QualitySource:
-    """A quality file must be the layers of its ortho: the bands of :data:`BANDS`, on the ortho's grid."""
+    """A quality file must be the layers of its ortho: the bands of :data:`geoortho.ortho.quality.BANDS`, on the
+    ortho's grid."""
     ds, o = q.dataset, ortho.dataset
     try:
-        if tuple(ds.descriptions[:len(BANDS)]) != BANDS:
-            raise InputFileError(f"is not a quality file (bands {ds.descriptions}, expected {BANDS})", path=q.path,
+        bands = _bands()
+        if tuple(ds.descriptions[:len(bands)]) != bands:
+            raise InputFileError(f"is not a quality file (bands {ds.descriptions}, expected {bands})", path=q.path,
                                  field="descriptions")
         if (ds.width, ds.height) != (o.width, o.height) or ds.crs != o.crs \
                 or not ds.transform.almost_equals(o.transform):
@@ -202,13 +215,13 @@ def seam_layer(quality: QualitySet, index: int, window: GeoGrid, row_off: int, c
     if q is None:
         return None
     full = None if factor != 1 else window  # aligned reads need the window on the mosaic grid itself
-    occ = q.read(_OCCLUDED, window, row_off, col_off, full_grid=full, resampling=Resampling.average)
+    occ = q.read(_band("occluded"), window, row_off, col_off, full_grid=full, resampling=Resampling.average)
     hidden = np.nan_to_num(occ, nan=0.0) > 0
     reach = max(1, int(np.ceil(NEAR_HIDDEN_PX / factor)))
     near = ndimage.binary_dilation(hidden, iterations=reach) if hidden.any() else hidden
     nadir = None
     if with_angle:
-        va = q.read(_VIEW_ANGLE, window, row_off, col_off, full_grid=full, resampling=Resampling.average)
+        va = q.read(_band("view_angle_deg"), window, row_off, col_off, full_grid=full, resampling=Resampling.average)
         va = np.where(np.isfinite(va), va, 90.0)  # no layer value: the ortho has no pixel there
         nadir = (va / 45.0).astype(np.float32)
     return nadir, near
@@ -229,7 +242,7 @@ def mark_unseen(quality: QualitySet, grid: GeoGrid, row_off: int, col_off: int, 
     for q in quality.sources:
         if q is None or not _meets(q, row_off, col_off, rows, cols):
             continue
-        hidden |= q.read(_OCCLUDED, window, row_off, col_off, full_grid=grid) == 1
+        hidden |= q.read(_band("occluded"), window, row_off, col_off, full_grid=grid) == 1
     unseen = hidden & ~valid
     index[unseen] = code
     return int(np.count_nonzero(unseen))
