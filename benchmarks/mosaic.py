@@ -121,11 +121,52 @@ def onto(path, grid, count):
     return out[:count], out[count] > 0
 
 
-def run_geoortho(scene, work, blend):
+GEOORTHO = [sys.executable, "-c", "from geoortho.cli import script_main; script_main()"]
+
+
+def run_geoortho(scene, work, blend, lean=False):
+    """``geoortho mosaic`` as a child process, as a user runs it (``--no-quality``: no measurement after the mosaic,
+    as the peers make none). ``lean``: only the mosaic, as OTB writes it (no source index, no seamlines, no
+    overviews); the default writes the COG with overviews, the index COG and the seamline GeoPackage."""
+    out = work / f"geoortho_{blend}{'_lean' if lean else ''}.tif"
+    cmd = [*GEOORTHO, "mosaic", *scene["orthos"], "-o", str(out), "--dsm", scene["dsm"], "--blend", blend,
+           "--no-quality", "--overwrite", "-q"]
+    if lean:
+        cmd += ["--no-index", "--no-seamlines", "--co", "OVERVIEWS=NONE"]
+
     def f():
-        return mosaic(scene["orthos"], work / f"geoortho_{blend}.tif", dsm=scene["dsm"], blend=blend, quality=False,
-                      overwrite=True)
-    return f, work / f"geoortho_{blend}.tif"
+        subprocess.run(cmd, check=True, capture_output=True)
+    return f, out
+
+
+def outputs_of(path: Path) -> str:
+    """What a run wrote: the mosaic's format (COG or GTiff, overviews) and its side files."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with rasterio.open(path) as ds:
+            layout = ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT", "")
+            what = ["COG" if layout == "COG" else ds.driver, f"{len(ds.overviews(1))} ovr"]
+    stem = path.with_suffix("")
+    sides = (("index", f"{stem}.index.tif"), ("seamlines", f"{stem}.seamlines.gpkg"))
+    what += [n for n, f in sides if Path(f).exists()]
+    return " + ".join(what)
+
+
+def startup_seconds(repeat: int) -> dict:
+    """Wall time of each tool doing nothing (the interpreter, imports and the command line; OTB's application
+    loading): the share of a small mosaic's time no mosaic work changes."""
+    cmds = {"geoortho --version": [*GEOORTHO, "--version"], "geoortho mosaic --help": [*GEOORTHO, "mosaic", "--help"]}
+    if shutil.which("otbcli_Mosaic"):
+        cmds["otbcli_Mosaic -help"] = ["otbcli_Mosaic", "-help"]
+    out = {}
+    for name, cmd in cmds.items():
+        times = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            subprocess.run(cmd, capture_output=True)
+            times.append(time.perf_counter() - t)
+        out[name] = statistics.median(times)
+    return out
 
 
 def run_otb(scene, work, harmo):
@@ -189,7 +230,8 @@ def bench(scene, work, repeat):
     grid, imgs, dtype = sources_on_grid(scene["orthos"])
     count = next(iter(imgs.values()))[0].shape[0]
     runs = {"geoortho multiband+gain+dsm": run_geoortho(scene, work, "multiband"),
-            "geoortho feather+gain+dsm": run_geoortho(scene, work, "feather")}
+            "geoortho feather+gain+dsm": run_geoortho(scene, work, "feather"),
+            "geoortho multiband, mosaic only": run_geoortho(scene, work, "multiband", lean=True)}
     if shutil.which("otbcli_Mosaic"):
         runs["otbcli_Mosaic feather large"] = run_otb(scene, work, False)
         runs["otbcli_Mosaic feather+harmo band"] = run_otb(scene, work, True)
@@ -207,15 +249,17 @@ def bench(scene, work, repeat):
             f()
             times.append(time.perf_counter() - t)
         m, v = onto(out, grid, count)
-        rows.append((name, statistics.median(times), scores(m, v, imgs, scene["block"])))
+        rows.append((name, statistics.median(times), scores(m, v, imgs, scene["block"]), outputs_of(out)))
     base_t, base = rows[0][1], rows[0][2]
     print(f"\n{scene['name']}  (median of {repeat}; ratios against {rows[0][0]})")
     cols = ["vis", "sharp"] + (["vis_truth", "rmse"] if scene["block"] is not None else [])
-    print(f"{'method':36s} {'time s':>8s} {'x':>6s} " + " ".join(f"{c:>10s} {'x':>6s}" for c in cols))
-    for name, t, s in rows:
+    print(f"{'method':36s} {'time s':>8s} {'x':>6s} " + " ".join(f"{c:>10s} {'x':>6s}" for c in cols)
+          + "  outputs")
+    for name, t, s, what in rows:
         line = f"{name:36s} {t:8.2f} {t / base_t:6.2f} "
         line += " ".join(f"{s[c]:10.3f} {s[c] / base[c] if base[c] else float('nan'):6.2f}" for c in cols)
-        print(line)
+        print(line + f"  {what}")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
     return grid, imgs, rows
 
 
@@ -402,6 +446,9 @@ def main(argv=None):
     ap.add_argument("--pictures", type=Path, default=None, help="directory for docs pictures")
     a = ap.parse_args(argv)
     print(f"load average at start: {os.getloadavg()[0]:.1f}")
+    if a.scene != "large":
+        print("every tool runs as a command-line process on the same orthos; start-up (median wall, nothing done): "
+              + ", ".join(f"{k} {v:.2f} s" for k, v in startup_seconds(a.repeat).items()))
     with tempfile.TemporaryDirectory(prefix="geoortho-mosaic-bench-") as tmp:
         work = Path(tmp)
         syn = synthetic_scene(work) if a.scene in ("synthetic", "all") else None

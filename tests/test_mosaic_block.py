@@ -1,5 +1,6 @@
 """End-to-end mosaics of a synthetic block with known truth: error, seam visibility, seams off buildings, outputs."""
 
+import json
 import os
 import subprocess
 import sys
@@ -212,6 +213,26 @@ def test_cli_mosaic_and_one_line_errors(block, tmp_path):
     r = subprocess.run(exe + ["mosaic", *paths["orthos"], "-o", str(tmp_path / "z.tif"), "--seamlines", str(bad)],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "bad.tif" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_mosaic_only_writes_the_same_mosaic_and_nothing_else(block, ours, tmp_path):
+    """--no-index --no-seamlines (write_index/write_seamlines=False): the same mosaic pixels, no side files."""
+    b, paths, _ = block
+    exe = [os.path.join(os.path.dirname(sys.executable), "geoortho")]
+    out = tmp_path / "only.tif"
+    r = subprocess.run(exe + ["mosaic", *paths["orthos"], "-o", str(out), "--dsm", paths["dsm"], "--no-index",
+                              "--no-seamlines", "--no-quality", "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["only.tif"]
+    report = json.loads(r.stdout)
+    assert report["index"] is None and report["seamlines"] is None
+    m, v = _read(out)
+    m0, v0 = _read(ours.path)
+    assert np.array_equal(v, v0) and np.array_equal(m, m0)
+    r2 = mosaic(paths["orthos"], tmp_path / "api.tif", dsm=paths["dsm"], quality=False, write_index=False,
+                write_seamlines=False)
+    assert r2.index_path is None and r2.seamlines_path is None
+    assert np.array_equal(_read(r2.path)[0], m0)
 
 
 def test_view_angle_band_sets_the_nadir_preference(block, tmp_path):

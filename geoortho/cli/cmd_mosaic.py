@@ -13,7 +13,7 @@ from .options import creation_options, overwrite_option, res_option, threads_opt
 @click.command("mosaic")
 @click.argument("orthos", metavar="ORTHO...", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Mosaic COG; MOSAIC.index.tif and MOSAIC.seamlines.gpkg are written beside it.")
+              help="Mosaic COG; MOSAIC.index.tif and MOSAIC.seamlines.gpkg are written beside it (unless --no-index, --no-seamlines).")
 @click.option("--seamlines", type=click.Path(dir_okay=False), default=None,
               help="Seamline GeoPackage (e.g. an edited MOSAIC.seamlines.gpkg) to use instead of computing seams.")
 @click.option("--blend", type=click.Choice(["none", "feather", "multiband"]), default="multiband", show_default=True)
@@ -45,6 +45,8 @@ from .options import creation_options, overwrite_option, res_option, threads_opt
               help="Render tile (pixels): memory is one tile and its blending halo per overlapping ortho per worker.")
 @threads_option
 @click.option("--no-quality", is_flag=True, help="Skip the seam mismatch and visibility measurements.")
+@click.option("--no-index", is_flag=True, help="Do not write MOSAIC.index.tif (the source-index layer).")
+@click.option("--no-seamlines", is_flag=True, help="Do not write MOSAIC.seamlines.gpkg (the seam polygons).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress on standard error.")
 @creation_options
 @click.option("--allow-large", is_flag=True, help="Allow a mosaic grid of more than 2^31 pixels.")
@@ -52,7 +54,7 @@ from .options import creation_options, overwrite_option, res_option, threads_opt
 @click.pass_obj
 def command(registry, orthos, output, seamlines, blend, balance, dsm, seam_mode, feather_width, levels, band_m,
             view_angle_band, models, quality_mode, quality_files, resolution_m, crs, max_seam_pixels, tile_size,
-            threads, no_quality, quiet, creation_options, allow_large, overwrite):
+            threads, no_quality, no_index, no_seamlines, quiet, creation_options, allow_large, overwrite):
     """Mosaic ORTHO... into MOSAIC and print a JSON report (gains, seam mismatch in ground units, seam visibility).
 
     Each ORTHO must overlap at least one other, and be given once; when their footprints cover less than a quarter
@@ -76,5 +78,6 @@ def command(registry, orthos, output, seamlines, blend, balance, dsm, seam_mode,
                     creation_options=creation_options, allow_large=allow_large, overwrite=overwrite,
                     models=[registry.open_sensor(m) for m in models] if models else None,
                     progress=None if quiet else StderrProgress(),
-                    quality_layers=list(quality_files) if quality_files else quality_mode)
+                    quality_layers=list(quality_files) if quality_files else quality_mode,
+                    write_index=not no_index, write_seamlines=not no_seamlines)
     click.echo(json.dumps(result.describe(), indent=2))

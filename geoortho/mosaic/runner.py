@@ -15,6 +15,7 @@ only when all three are complete (:func:`geoortho.atomic.output_set`: all replac
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -41,6 +42,11 @@ from .visible import mark_unseen, open_quality, unseen_code, unseen_summary
 
 log = logging.getLogger(__name__)
 
+#: Up to this many mosaic pixels, freed arrays are left to glibc's defaults: every array a mosaic this small makes is
+#: freed by the end, while :func:`~geoortho.mosaic.parallel.return_freed_memory`'s fixed mmap threshold costs a page
+#: fault per page of every large array (0.3 s of system time on a 0.4 Mpx mosaic, more than its whole render).
+SMALL_MOSAIC_PX = 4_000_000
+
 
 @dataclass
 class MosaicResult:
@@ -49,6 +55,7 @@ class MosaicResult:
     Attributes
     ----------
     path, index_path, seamlines_path : pathlib.Path
+        (``index_path``, ``seamlines_path``: None when not written, ``write_index`` / ``write_seamlines``)
     shape : tuple of int
         Mosaic (rows, cols).
     seam_factor : int
@@ -73,8 +80,8 @@ class MosaicResult:
     """
 
     path: Path
-    index_path: Path
-    seamlines_path: Path
+    index_path: Path | None
+    seamlines_path: Path | None
     shape: tuple
     seam_factor: int
     gain: np.ndarray
@@ -88,7 +95,8 @@ class MosaicResult:
 
     def describe(self) -> dict:
         return {
-            "mosaic": str(self.path), "index": str(self.index_path), "seamlines": str(self.seamlines_path),
+            "mosaic": str(self.path), "index": _str_or_none(self.index_path),
+            "seamlines": _str_or_none(self.seamlines_path),
             "shape": list(self.shape), "seam_factor": self.seam_factor,
             "gain": np.round(self.gain, 6).tolist(), "offset": np.round(self.offset, 6).tolist(),
             "seam_mismatch_m": self.mismatch, "seam_visibility": self.visibility,
@@ -96,6 +104,10 @@ class MosaicResult:
             "sole_source": self.sole_source, "seen_by_no_image": self.seen_by_no_image,
             "quality_layers": self.quality_layers,
         }
+
+
+def _str_or_none(path):
+    return None if path is None else str(path)
 
 
 def default_paths(output) -> tuple[Path, Path]:
@@ -116,7 +128,7 @@ def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance:
            seams: str | None = None, config: engine.MosaicConfig | None = None, index_path=None, seamlines_path=None,
            crs=None, resolution_m=None, quality: bool = True, models=None, creation_options=None,
            resolution=None, allow_large: bool = False, progress=None, overwrite: bool = False,
-           quality_layers="auto") -> MosaicResult:
+           quality_layers="auto", write_index: bool = True, write_seamlines: bool = True) -> MosaicResult:
     """Mosaic orthos into one seamless COG, with a source-index layer and seamline polygons.
 
     Parameters
@@ -161,6 +173,9 @@ def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance:
         The orthos' quality layers (``geoortho ortho --quality``) for a true-ortho mosaic (:mod:`.visible`): seams
         prefer visible, near-nadir sources, and pixels no image sees get their own index code. ``"auto"`` uses the
         files the orthos name (their ``GEOORTHO_QUALITY`` tag), a sequence gives one path or None per ortho.
+    write_index, write_seamlines : bool
+        Write the source-index layer and the seamline GeoPackage (both by default); without them only the mosaic
+        is written (what a peer such as ``otbcli_Mosaic`` writes), and the result's path for each is None.
 
     Returns
     -------
@@ -170,13 +185,17 @@ def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance:
     config = dataclasses.replace(config or engine.MosaicConfig(), **{k: v for k, v in (
         ("blend", blend), ("balance", balance), ("seams", seams)) if v is not None})
     output, index_path, seamlines_path = _output_paths(output, index_path, seamlines_path)
-    check_outputs([output, index_path, seamlines_path], inputs=[list(orthos), seamlines, dsm, models,
-                  None if isinstance(quality_layers, str) else quality_layers], overwrite=overwrite)
+    index_path = index_path if write_index else None
+    seamlines_path = seamlines_path if write_seamlines else None
+    check_outputs([f for f in (output, index_path, seamlines_path) if f is not None],
+                  inputs=[list(orthos), seamlines, dsm, models,
+                          None if isinstance(quality_layers, str) else quality_layers], overwrite=overwrite)
     t, t0 = {}, time.perf_counter()
-    return_freed_memory()
     with rasterio.Env(**gdal_env()), open_orthos(
             orthos, crs=crs, resolution=resolution_m, allow_large=allow_large) as oset, \
             open_quality(oset, quality_layers) as qset:
+        if oset.grid.width * oset.grid.height > SMALL_MOSAIC_PX:
+            return_freed_memory()
         paths = [s.path for s in oset.sources]
         user = read_seamlines(seamlines, paths, oset.grid.crs) if seamlines is not None else None
         p = engine.plan(oset, config, dsm=dsm, seamlines=user, models=_open_models(models), quality=qset)
@@ -266,8 +285,9 @@ def _write_products(oset, p, config, outputs, refinable: bool, progress, creatio
                 p.store.close()
                 temporaries.remove(p.store.path)
                 p.store = None
-        write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform), oset.grid.crs,
-                        [s.path for s in oset.sources])
+        if seamlines_path is not None:
+            write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform), oset.grid.crs,
+                            [s.path for s in oset.sources])
     return unseen
 
 
@@ -331,10 +351,11 @@ def tile_products(oset, p: engine.Plan, tile, options, qset=None) -> tuple:
             (int(unseen), int(np.count_nonzero(valid)) + int(unseen)))
 
 
-def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, index_path: Path, workers: int = 1,
-            progress=None, creation_options=None, qset=None, rendered=None):
-    """Tiles rendered on ``workers`` threads, written in order into tiled GeoTIFFs, then copied to COGs; returns
-    the ``seen_by_no_image`` summary with quality layers (:func:`geoortho.mosaic.visible.mark_unseen`), else None.
+def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, index_path: Path | None,
+            workers: int = 1, progress=None, creation_options=None, qset=None, rendered=None):
+    """Tiles rendered on ``workers`` threads, written in order into tiled GeoTIFFs, then copied to COGs (the index
+    layer only with an ``index_path``); returns the ``seen_by_no_image`` summary with quality layers
+    (:func:`geoortho.mosaic.visible.mark_unseen`), else None.
 
     ``rendered``: the tiles' :func:`tile_products` already rendered elsewhere (the batch engine's tile tasks), in
     :func:`render_tiles` order, written instead of rendering them here.
@@ -354,15 +375,18 @@ def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, ind
     def work(tile):
         return tile_products(oset, p, tile, options, qset)
 
-    with scratch(output, ".part.tif") as tmp_m, scratch(index_path, ".part.tif") as tmp_i:
+    with contextlib.ExitStack() as stack:
+        tmp_m = stack.enter_context(scratch(output, ".part.tif"))
+        tmp_i = None if index_path is None else stack.enter_context(scratch(index_path, ".part.tif"))
         with rasterio.open(tmp_m, "w", count=nb, dtype=dtype, **common) as dm, \
-                rasterio.open(tmp_i, "w", count=1, dtype=idx_dtype, nodata=idx_nodata, **common) as di:
+                _maybe_open(tmp_i, count=1, dtype=idx_dtype, nodata=idx_nodata, **common) as di:
             descs = first.meta.get("descriptions") or ()
             for k, b in enumerate(p.bands):
                 if b < len(descs) and descs[b]:
                     dm.set_band_description(k + 1, descs[b])
-            di.update_tags(**{f"SOURCE_{s.index}": s.path for s in oset.sources})
-            di.set_band_description(1, "source index")
+            if di is not None:
+                di.update_tags(**{f"SOURCE_{s.index}": s.path for s in oset.sources})
+                di.set_band_description(1, "source index")
             if progress:
                 progress("render", 0, len(tiles))
             made = ordered_map(work, tiles, workers) if rendered is None else rendered
@@ -374,20 +398,32 @@ def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, ind
                 with GDAL_IO:  # no worker flushes these datasets' blocks meanwhile
                     dm.write(data, window=win)
                     dm.write_mask(mask, window=win)
-                    di.write(index, window=win)
+                    if di is not None:
+                        di.write(index, window=win)
                 if progress:
                     progress("render", k + 1, len(tiles))
         # The COG copies become the outputs (renamed with the seamlines, by the caller's output set).
-        with atomic_output(index_path, suffix=".cog.tif") as cog_i, \
-                atomic_output(output, suffix=".cog.tif") as cog_m:
-            co = dict(COMPRESS="DEFLATE", BLOCKSIZE=512, OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER",
-                      NUM_THREADS=str(workers))
-            co.update({str(k).upper(): str(v) for k, v in dict(creation_options or {}).items()})
-            _codec_defaults(co, dtype)
+        co = dict(COMPRESS="DEFLATE", BLOCKSIZE=512, OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER",
+                  NUM_THREADS=str(workers))
+        co.update({str(k).upper(): str(v) for k, v in dict(creation_options or {}).items()})
+        _codec_defaults(co, dtype)
+        if tmp_i is not None:
+            with atomic_output(index_path, suffix=".cog.tif") as cog_i:
+                rasterio.shutil.copy(tmp_i, cog_i, driver="COG", COMPRESS="DEFLATE", BLOCKSIZE=512,
+                                     OVERVIEW_RESAMPLING="NEAREST", BIGTIFF="IF_SAFER", NUM_THREADS=workers)
+        with atomic_output(output, suffix=".cog.tif") as cog_m:
             rasterio.shutil.copy(tmp_m, cog_m, driver="COG", **co)
-            rasterio.shutil.copy(tmp_i, cog_i, driver="COG", COMPRESS="DEFLATE", BLOCKSIZE=512,
-                                 OVERVIEW_RESAMPLING="NEAREST", BIGTIFF="IF_SAFER", NUM_THREADS=workers)
     return unseen_summary(counts[0], counts[1], unseen_code(idx_nodata), grid.width * grid.height) if qset else None
+
+
+@contextlib.contextmanager
+def _maybe_open(path, **profile):
+    """A dataset opened for writing at ``path``, or None for no path (an output not asked for)."""
+    if path is None:
+        yield None
+        return
+    with rasterio.open(path, "w", **profile) as ds:
+        yield ds
 
 
 def _codec_defaults(co: dict, dtype) -> None:
