@@ -1,4 +1,4 @@
-"""Dense matching of a rectified pair: census cost, semi-global aggregation (8 paths), sub-pixel refinement,
+"""Dense matching of a rectified pair: census (or NCC) cost, semi-global aggregation (8 paths), sub-pixel refinement,
 uniqueness and left-right checks, a per-pixel confidence.
 
 * **Census** (Zabih and Woodfill 1994): each pixel's 7 x 7 neighbourhood as 48 bits (neighbour darker than the
@@ -12,8 +12,10 @@ uniqueness and left-right checks, a per-pixel confidence.
   ``uniqueness`` (relative) and when the right image's own winner maps back to it within ``lr_max_px``
   (left-right consistency: occlusions and mismatches fail it).
 
-Disparity convention: ``x_right = x_left - d`` in rectified pixels (any sign; the range is given). The inner loops are
-numba kernels (compiled on first use, cached); numba is a dependency of geoortho.
+Disparity convention: ``x_right = x_left - d`` in rectified pixels (any sign; the range is given). The inner loops
+run in C (:mod:`geoortho.stereo.sgm_native`, int16 path costs, AVX2 where the CPU has it) when the extension is built,
+else in the numba kernels of this module (compiled on first use, cached), which are the reference the C loops are
+tested against. ``cost="ncc"`` swaps the census for zero-mean NCC (:mod:`geoortho.stereo.ncc`).
 """
 
 from __future__ import annotations
@@ -201,21 +203,28 @@ def _lr_check(disp, dright, lr_max):
     return disp
 
 
-_PATHS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))
+_PATHS = {4: ((1, 0), (-1, 0), (0, 1), (0, -1)),
+          5: ((1, 0), (-1, 0), (0, 1), (1, 1), (-1, 1)),  # OpenCV SGBM's single pass: no path from below
+          8: ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1))}
 
 
-def _aggregate(cost, img, paths, p1, p2, threads):
-    """The paths' costs summed, the paths shared among ``threads`` threads (each its own sum; the kernel releases
-    the GIL)."""
+def _threads(threads):
     import os
-    from concurrent.futures import ThreadPoolExecutor
 
     if threads is None:
         try:
             threads = len(os.sched_getaffinity(0))
         except AttributeError:  # not on Linux
             threads = os.cpu_count() or 1
-    n = max(1, min(int(threads), len(paths)))
+    return max(1, int(threads))
+
+
+def _aggregate(cost, img, paths, p1, p2, threads):
+    """The reference: the paths' costs summed (float32), the paths shared among ``threads`` threads (each its own
+    sum; the kernel releases the GIL)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = min(_threads(threads), len(paths))
     totals = [np.zeros(cost.shape, np.float32) for _ in range(n)]
 
     def run(k):
@@ -232,10 +241,42 @@ def _aggregate(cost, img, paths, p1, p2, threads):
     return totals[0]
 
 
+def _use_native(kernel, p2):
+    from . import sgm_native
+
+    if kernel not in ("auto", "native", "reference"):
+        raise ConfigError(f"kernel must be 'auto', 'native' or 'reference', got {kernel!r}", field="kernel")
+    if kernel == "native" and not sgm_native.BUILT:
+        raise ConfigError("kernel='native' needs geoortho.stereo._sgm, which is not built (no C compiler at "
+                          "install time)", field="kernel")
+    if kernel == "native" and p2 > sgm_native.P2_MAX:
+        raise ConfigError(f"kernel='native' takes p2 <= {sgm_native.P2_MAX:g}, got {p2}", field="p2")
+    return kernel == "native" or (kernel == "auto" and sgm_native.AVAILABLE and p2 <= sgm_native.P2_MAX)
+
+
+def _check(a, b, d_range, paths, subpixel, cost, p1, p2):
+    if subpixel not in ("equiangular", "parabola"):
+        raise ConfigError(f"subpixel must be 'equiangular' or 'parabola', got {subpixel!r}", field="subpixel")
+    if cost not in ("census", "ncc"):
+        raise ConfigError(f"cost must be 'census' or 'ncc', got {cost!r}", field="cost")
+    if a.shape != b.shape or a.ndim != 2:
+        raise ConfigError(f"the rectified images must be single-band and of one shape, got {a.shape} and {b.shape}",
+                          field="image")
+    dmin, dmax = int(d_range[0]), int(d_range[1])
+    if dmax - dmin < 2:
+        raise ConfigError(f"the disparity range must span at least 3 values, got {d_range}", field="d_range")
+    if paths not in _PATHS:
+        raise ConfigError(f"paths must be 4, 5 or 8, got {paths}", field="paths")
+    if not (0 <= p1 < p2):
+        raise ConfigError(f"the penalties must satisfy 0 <= p1 < p2, got p1={p1}, p2={p2}", field="p1")
+    return dmin, dmax
+
+
 def sgm(left, right, d_range, *, valid_left=None, valid_right=None, p1: float = 8.0, p2: float = 64.0,
         uniqueness: float = 0.05, lr_max_px: float = 1.0, paths: int = 8, subpixel: str = "equiangular",
-        threads: int | None = None) -> Disparity:
-    """Census + semi-global matching of a rectified pair (see the module docstring).
+        cost: str = "census", threads: int | None = None, kernel: str = "auto",
+        timings: dict | None = None) -> Disparity:
+    """Census (or NCC) + semi-global matching of a rectified pair (see the module docstring).
 
     Parameters
     ----------
@@ -246,45 +287,86 @@ def sgm(left, right, d_range, *, valid_left=None, valid_right=None, p1: float = 
     valid_left, valid_right : ndarray of bool, optional
         Where the images have pixels (default: finite values).
     p1, p2 : float
-        SGM penalties for a one-disparity step and for a larger jump (census cost units, 0..48).
+        SGM penalties for a one-disparity step and for a larger jump (cost units, 0..48).
     uniqueness : float
         Smallest relative margin of the best aggregated cost over the best one more than a disparity away.
     lr_max_px : float
         Largest disagreement of the left and right winners (pixels).
-    paths : {4, 8}
-        Aggregation directions.
+    paths : {8, 5, 4}
+        Aggregation directions: all 8; OpenCV SGBM's 5 (none from below; one scan of the volume); or the 4 along
+        the rows and columns.
     subpixel : {'equiangular', 'parabola'}
         The curve through the aggregated costs at the best disparity and its neighbours: a symmetric V (the shape of
         census costs around a match; less bias towards whole pixels) or a parabola.
+    cost : {'census', 'ncc'}
+        Census 7 x 7 Hamming distances, or 7 x 7 zero-mean NCC (:mod:`geoortho.stereo.ncc`) on the same 0..48 scale.
     threads : int, optional
-        Threads sharing the aggregation's paths (default: the CPUs this process may use).
+        Threads (default: the CPUs this process may use).
+    kernel : {'auto', 'native', 'reference'}
+        The C loops (:mod:`geoortho.stereo.sgm_native`; ``auto`` when built, unless ``GEOORTHO_NATIVE=0``) or the
+        numba kernels of this module (the reference; float32 path costs).
+    timings : dict, optional
+        Filled with the seconds of each step ('cost' with the census, 'aggregate', 'select').
     """
-    if subpixel not in ("equiangular", "parabola"):
-        raise ConfigError(f"subpixel must be 'equiangular' or 'parabola', got {subpixel!r}", field="subpixel")
+    import time
+
     a = np.asarray(left, dtype=np.float32)
     b = np.asarray(right, dtype=np.float32)
-    if a.shape != b.shape or a.ndim != 2:
-        raise ConfigError(f"the rectified images must be single-band and of one shape, got {a.shape} and {b.shape}",
-                          field="image")
-    dmin, dmax = int(d_range[0]), int(d_range[1])
-    if dmax - dmin < 2:
-        raise ConfigError(f"the disparity range must span at least 3 values, got {d_range}", field="d_range")
-    if paths not in (4, 8):
-        raise ConfigError(f"paths must be 4 or 8, got {paths}", field="paths")
+    dmin, dmax = _check(a, b, d_range, paths, subpixel, cost, p1, p2)
+    native = _use_native(kernel, p2)
+    clock = [time.perf_counter()]
+    tm = {} if timings is None else timings
+
+    def lap(name):
+        clock.append(time.perf_counter())
+        tm[name] = clock[-1] - clock[-2]
+
     va = np.isfinite(a) if valid_left is None else np.asarray(valid_left, bool) & np.isfinite(a)
     vb = np.isfinite(b) if valid_right is None else np.asarray(valid_right, bool) & np.isfinite(b)
     a = np.where(va, a, 0.0).astype(np.float32)
     b = np.where(vb, b, 0.0).astype(np.float32)
     okl, okr = _window_ok(va, CENSUS_HALF), _window_ok(vb, CENSUS_HALF)
-    cl = _census(a, okl, CENSUS_HALF)
-    cr = _census(b, okr, CENSUS_HALF)
     nd = dmax - dmin + 1
-    cost = _cost_volume(cl, okl, cr, okr, dmin, nd, CENSUS_MAX)
-    S = _aggregate(cost, a, _PATHS[:paths], float(p1), float(p2), threads)
+    n = _threads(threads)
+    if native:
+        return _sgm_native(a, b, okl, okr, dmin, nd, p1, p2, uniqueness, lr_max_px, paths, subpixel, cost, n, lap)
+    if cost == "ncc":
+        from .ncc import ncc_cost
+
+        cv = ncc_cost(a, b, okl, okr, dmin, nd, half=CENSUS_HALF, cmax=CENSUS_MAX).astype(np.uint16)
+    else:
+        cv = _cost_volume(_census(a, okl, CENSUS_HALF), okl, _census(b, okr, CENSUS_HALF), okr, dmin, nd,
+                          CENSUS_MAX)
+    lap("cost")
+    S = _aggregate(cv, a, _PATHS[paths], float(p1), float(p2), n)
+    lap("aggregate")
     disp, conf = _winners(S, okl, dmin, float(uniqueness), subpixel == "equiangular")
     disp = _lr_check(disp, _right_winners(S, dmin), float(lr_max_px))
     conf[~np.isfinite(disp)] = 0.0
+    lap("select")
     return Disparity(disp, conf, (dmin, dmax))
+
+
+def _sgm_native(a, b, okl, okr, dmin, nd, p1, p2, uniqueness, lr_max_px, paths, subpixel, cost, n, lap):
+    from concurrent.futures import ThreadPoolExecutor
+    from contextlib import nullcontext
+
+    from . import sgm_native as nat
+
+    with ThreadPoolExecutor(n) if n > 1 else nullcontext() as pool:
+        if cost == "ncc":
+            from .ncc import ncc_cost
+
+            cv = nat.padded(ncc_cost(a, b, okl, okr, dmin, nd, half=CENSUS_HALF, cmax=CENSUS_MAX))
+        else:
+            cl, cr = nat.census(a, okl, pool, n), nat.census(b, okr, pool, n)
+            cv = nat.census_cost(cl, okl, cr, okr, dmin, nd, CENSUS_MAX, pool, n)
+        lap("cost")
+        S = nat.aggregate(cv, a, nd, paths, p1, p2, pool)
+        lap("aggregate")
+        disp, conf = nat.select(S, okl, dmin, nd, uniqueness, subpixel == "equiangular", lr_max_px, pool, n)
+        lap("select")
+    return Disparity(disp, conf, (dmin, dmin + nd - 1))
 
 
 def refine_lk(left, right, disparity, *, window: int = 7, iterations: int = 3, max_change_px: float = 1.0):

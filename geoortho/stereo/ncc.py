@@ -1,0 +1,64 @@
+"""Normalized cross-correlation as a matching cost for :func:`geoortho.stereo.sgm.sgm` (``cost="ncc"``).
+
+The cost of disparity ``d`` at a left pixel is ``round(cmax / 2 * (1 - ncc))`` (0..``cmax``, the census scale, so
+the SGM penalties keep their meaning), ``ncc`` the zero-mean normalized correlation of the left pixel's square
+window with the right one's at ``x - d``: invariant to a gain and an offset between the images, like census, but
+weighting the pixels by their contrast instead of only their order. A window with (almost) no variance has
+``ncc = 0``; a pixel whose window (left, or right at ``x - d``) touches an invalid pixel has the maximum cost.
+
+Box sums (OpenCV, float64) per disparity: the left and right windows' means and variances once, the product's sum
+per disparity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+VAR_EPS = 1e-6  # grey levels squared: below it a window is flat
+
+
+def _shift(a, d):
+    """``out[:, x] = a[:, x - d]`` (0 where ``x - d`` is outside)."""
+    out = np.zeros_like(a)
+    cols = a.shape[1]
+    if d >= cols or -d >= cols:
+        return out
+    if d >= 0:
+        out[:, d:] = a[:, :cols - d]
+    else:
+        out[:, :cols + d] = a[:, -d:]
+    return out
+
+
+def ncc_cost(left, right, okl, okr, dmin, nd, *, half=3, cmax=48):
+    """The (rows, cols, nd) uint8 NCC cost volume of disparities ``dmin .. dmin + nd - 1`` (see the module).
+
+    ``okl``, ``okr``: where the images' whole ``2 half + 1`` windows are valid (the valid masks eroded).
+    """
+    import cv2
+
+    k = (2 * half + 1, 2 * half + 1)
+
+    def box(a):
+        return cv2.boxFilter(a, cv2.CV_64F, k, normalize=True, borderType=cv2.BORDER_REFLECT)
+
+    L = np.asarray(left, np.float64)
+    R = np.asarray(right, np.float64)
+    L = L - L[okl].mean() if okl.any() else L
+    R = R - R[okr].mean() if okr.any() else R
+    mL, mR = box(L), box(R)
+    vL = np.maximum(box(L * L) - mL * mL, 0.0)
+    vR = np.maximum(box(R * R) - mR * mR, 0.0)
+    rows, cols = L.shape
+    out = np.empty((rows, cols, nd), np.uint8)
+    for i in range(nd):
+        d = dmin + i
+        Rs, mRs, vRs = _shift(R, d), _shift(mR, d), _shift(vR, d)
+        cov = box(L * Rs) - mL * mRs
+        den = np.sqrt(vL * vRs)
+        flat = (vL < VAR_EPS) | (vRs < VAR_EPS)
+        ncc = np.where(flat, 0.0, cov / np.where(flat, 1.0, den))
+        c = np.rint(0.5 * cmax * (1.0 - np.clip(ncc, -1.0, 1.0)))
+        c[~(okl & _shift(okr, d))] = cmax
+        out[:, :, i] = c
+    return out
