@@ -197,9 +197,10 @@ def test_geoortho_stereo_the_same_rpc_image_twice_is_one_line_error(pleiades, tm
 
     (_, _), (_, _), d = pleiades
     _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 200, 200)
+    _crop_with_rpc(d / "img_01.tif", tmp_path / "b.tif", 384, 384, 200, 200)  # the same view under another name
     out = tmp_path / "dsm.tif"
     with pytest.raises(SystemExit) as exc:
-        main(["stereo", str(tmp_path / "a.tif"), str(tmp_path / "a.tif"), "-o", str(out)])
+        main(["stereo", str(tmp_path / "a.tif"), str(tmp_path / "b.tif"), "-o", str(out)])
     err = capsys.readouterr().err
     assert exc.value.code == 2
     assert err.startswith("geoortho: error: ") and "no stereo base" in err and len(err.strip().splitlines()) == 1
