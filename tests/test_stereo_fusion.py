@@ -278,3 +278,91 @@ def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
     code, stdout, err = _run(capsys, *args[0], "-o", out)
     assert code == 2 and err.count("\n") == 1 and err.startswith("geoortho: error:") and args[1] in err, err
     assert not out.exists()
+
+
+# --- satellite images: the Pleiades pair is two images only; two crops of one acquisition make a third ------------
+
+def _crop_with_rpc(src_path, dst_path, col0, row0, cols, rows):
+    """A crop of an RPC image with its RPCs moved to the crop's pixels."""
+    with rasterio.open(src_path) as src:
+        data = src.read(window=rasterio.windows.Window(col0, row0, cols, rows))
+        rpc = src.rpcs
+        rpc.samp_off -= col0
+        rpc.line_off -= row0
+    with rasterio.open(dst_path, "w", rpcs=rpc, driver="GTiff", width=cols, height=rows, count=1,
+                       dtype=data.dtype.name) as dst:
+        dst.write(data)
+
+
+def test_satellite_images_fuse_by_their_pair_dsms(data_dir, tmp_path, capsys):
+    """Two overlapping crops of img_01 (one acquisition: no stereo base between them, so that pair is refused by its
+    base/height) and the part of img_02 that sees both: the two real pairs are matched in epipolar tiles on one grid
+    and fused by their DSMs; against s2p's DSM as the pair's own figures are."""
+    from conftest import need
+    from geoortho.stereo.satellite import dsm_difference
+
+    d = data_dir / "pleiades-reunion-pair"
+    need(d / "img_01.tif")
+    from geoortho.plugins import load_plugins
+
+    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
+    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
+    lon, lat = m1.image_to_ground(np.array([384.0, 736.0]), np.array([384.0, 640.0]), 2320.0)
+    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
+    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
+    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 224, 256)
+    _crop_with_rpc(d / "img_01.tif", tmp_path / "b.tif", 512, 384, 224, 256)
+    _crop_with_rpc(d / "img_02.tif", tmp_path / "c.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
+    paths = [tmp_path / n for n in ("a.tif", "b.tif", "c.tif")]
+    code, stdout, err = _run(capsys, *paths, "-o", out, "--res", "0.5", "--crs", "EPSG:32740", "--report", rep)
+    assert code == 0, err
+    summary = json.loads(rep.read_text())
+    pairs = {tuple(p["images"]): p for p in summary["pairs"]}
+    assert summary["satellite"] and summary["fusion"] == "dsms" and summary["pairs_used"] == 2
+    assert not pairs[(0, 1)]["selected"] and "base/height 0.0" in pairs[(0, 1)]["reason"]
+    assert pairs[(0, 2)]["selected"] and pairs[(1, 2)]["selected"]
+    assert 2200 < summary["scene_height_m"] < 2450
+    assert "a.tif + b.tif: not used: base/height" in stdout
+    with rasterio.open(out) as ds, rasterio.open(d / "dsm_s2p.tif") as ref:
+        h = ds.read(1)
+        from rasterio.warp import Resampling, reproject
+
+        on_ref = np.full((ref.height, ref.width), np.nan, np.float32)
+        reproject(h, on_ref, src_transform=ds.transform, src_crs=ds.crs, dst_transform=ref.transform,
+                  dst_crs=ref.crs, resampling=Resampling.nearest, src_nodata=np.nan, dst_nodata=np.nan)
+        diff = dsm_difference(on_ref, ref.read(1), footprint=np.isfinite(on_ref) | np.isfinite(ref.read(1)))
+    assert diff["cells_compared"] > 30000
+    assert diff["median_abs_dh_m"] < 0.5 and diff["p90_abs_dh_m"] < 1.5
+    both = [pairs[k]["cells_with_height"] for k in ((0, 2), (1, 2))]
+    assert summary["cells_with_height"] > 1.2 * max(both)  # the two crops' pairs cover more than either
+
+
+def test_satellite_pair_with_a_dem_takes_the_tiles_heights_from_it(data_dir, tmp_path, capsys):
+    """--dem on an RPC pair: each epipolar tile's height range is where the tile meets the DEM (s2p's DSM of the
+    pair here: 2270-2376 m), widened by --dem-margin, not its tie points' range plus 20 m."""
+    from conftest import need
+    from geoortho.plugins import load_plugins
+
+    d = data_dir / "pleiades-reunion-pair"
+    need(d / "img_01.tif")
+    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
+    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
+    lon, lat = m1.image_to_ground(np.array([384.0, 640.0]), np.array([384.0, 640.0]), 2320.0)
+    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
+    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
+    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 256, 256)
+    _crop_with_rpc(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
+    code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
+                             "EPSG:32740", "--dem", d / "dsm_s2p.tif", "--dem-vertical", "ellipsoid",
+                             "--dem-margin", "3", "--report", rep)
+    assert code == 0, err
+    assert "tile heights from the DEM" in stdout
+    summary = json.loads(rep.read_text())
+    with rasterio.open(d / "dsm_s2p.tif") as ref:
+        s2p = ref.read(1)
+    lo, hi = np.nanmin(s2p), np.nanmax(s2p)
+    for h0, h1 in summary["tile_heights_from_dem_m"]:
+        assert lo - 3.01 <= h0 < h1 <= hi + 3.01
+    assert summary["stated_vertical_max_px"] < 0.1 and summary["cells_with_height"] > 20000

@@ -128,8 +128,9 @@ def _run(images, models, terrain, dem_margin_m, resolution_m, grid_crs, fusion, 
             from ..stereo.ranges import dem_epipolar_tiles
 
             tiles = dem_epipolar_tiles(d1, d2, *models, terrain, valid1=v1, valid2=v2, margin_m=dem_margin_m)
-            return "satellite", satellite_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
-                                              valid2=v2, tiles=tiles)
+            dsm, summary = satellite_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
+                                         valid2=v2, tiles=tiles)
+            return "satellite", (dsm, {**summary, "tile_heights_from_dem_m": [list(t.heights) for t in tiles]})
         return "satellite", satellite_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
                                           valid2=v2)
     return "frame", stereo_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1, valid2=v2,
@@ -187,7 +188,11 @@ def command(registry, images, output, model_files, manifest, resolution_m, crs, 
         if report_path:
             write_json(report_path, _finite({"images": [os.path.abspath(p) for p in images], **summary}))
     if kind == "satellite":
-        click.echo(_satellite_line(summary))
+        line = _satellite_line(summary)
+        if "tile_heights_from_dem_m" in summary:
+            hs = np.array(summary["tile_heights_from_dem_m"])
+            line += f"; tile heights from the DEM {hs[:, 0].min():.1f}..{hs[:, 1].max():.1f} m"
+        click.echo(line)
     elif kind == "frame":
         click.echo(_frame_line(summary))
     else:

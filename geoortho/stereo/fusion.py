@@ -81,10 +81,28 @@ def pair_geometry(model_a, model_b, height_m: float, *, n: int = 21) -> tuple[fl
     return min(fa, fb), 2.0 * np.tan(0.5 * angle)
 
 
-def scene_height(models, *, dem=None, height_m: float | None = None, images=None, valids=None) -> float:
+def _tie_height(images, valids, models, order):
+    """The median triangulated height of the tie points of the first pair in ``order`` that has 8 good ones."""
+    from .ties import pair_tie_points
+
+    for i, j in order:
+        ties = pair_tie_points(_grey(images[i], None if valids is None else valids[i]),
+                               _grey(images[j], None if valids is None else valids[j]))
+        if ties.xy1.shape[0] < 8:
+            continue
+        _, _, h, miss = triangulate(models[i], models[j], ties.xy1, ties.xy2)
+        h = h[np.isfinite(h) & (miss < 10.0)]  # parallel rays (one acquisition twice) give no height
+        if h.size >= 8:
+            return float(np.median(h))
+    return None
+
+
+def scene_height(models, *, dem=None, height_m: float | None = None, images=None, valids=None,
+                 tries: int = 3) -> float:
     """The scene's height for choosing pairs: ``height_m``; or the median where the images' centre rays meet
-    ``dem``; or, for frame models, the median of the tie points of the two images with the nearest projection
-    centres, triangulated (``images`` needed); or the middle of the first model's height range (an RPC's offset)."""
+    ``dem``; or the median triangulated height of the tie points of a likely pair (``images`` needed; frame models:
+    the nearest projection centres first; others: the largest overlap at the middle of their height range first;
+    up to ``tries`` pairs); or the middle of the first model's height range (an RPC's height offset)."""
     if height_m is not None:
         return float(height_m)
     if dem is not None:
@@ -96,23 +114,23 @@ def scene_height(models, *, dem=None, height_m: float | None = None, images=None
                 continue
         if hs:
             return float(np.median(hs))
-    from .satellite import is_central
-
-    if images is not None and all(is_central(m) for m in models):
-        from .central import central_camera
-        from .ties import pair_tie_points
-
-        c = np.array([central_camera(m).centre_ecef for m in models])
-        dist = np.linalg.norm(c[:, None] - c[None], axis=-1) + np.diag(np.full(len(models), np.inf))
-        i, j = np.unravel_index(np.argmin(dist), dist.shape)
-        ties = pair_tie_points(_grey(images[i], None if valids is None else valids[i]),
-                               _grey(images[j], None if valids is None else valids[j]))
-        if ties.xy1.shape[0] >= 8:
-            _, _, h, _ = triangulate(models[i], models[j], ties.xy1, ties.xy2)
-            if np.isfinite(h).sum() >= 8:
-                return float(np.nanmedian(h))
     lo, hi = models[0].height_range_m()
-    return 0.5 * (lo + hi)
+    mid = 0.5 * (lo + hi)
+    if images is not None:
+        from .satellite import is_central
+
+        pairs = list(itertools.combinations(range(len(models)), 2))
+        if all(is_central(m) for m in models):
+            from .central import central_camera
+
+            c = [central_camera(m).centre_ecef for m in models]
+            pairs.sort(key=lambda p: float(np.linalg.norm(c[p[0]] - c[p[1]])))
+        else:
+            pairs.sort(key=lambda p: -pair_geometry(models[p[0]], models[p[1]], mid, n=9)[0])
+        h = _tie_height(images, valids, models, pairs[:tries])
+        if h is not None:
+            return h
+    return mid
 
 
 def select_pairs(models, height_m: float, *, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
@@ -246,7 +264,7 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
 def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None, crs=None, grid=None, dem=None,
               dem_margin_m: float = 5.0, height_m: float | None = None, fusion: str | None = None,
               max_pairs_per_image: int = 2, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
-              agree_m: float | None = None, min_agree: int = 2, weighting: str = "base_to_height",
+              agree_m: float | None = None, min_agree: int = 2, weighting: str = "none",
               pair_dsms: list | None = None,
               progress=None) -> tuple[GriddedDSM, dict]:
     """The DSM of two or more images: pairs chosen, matched and fused (see the module docstring).
