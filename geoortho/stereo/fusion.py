@@ -261,6 +261,47 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
     return runs
 
 
+def _fuse(done, models, satellite, grid, resolution_m, crs, fusion, weighting, agree_m, min_agree):
+    """The fused DSM of the pairs that ran (``done``: (choice, points or DSM)), each pair's DSM, the stats."""
+    ell = models[0].ellipsoid
+    if not satellite:
+        lon, lat, h = (np.concatenate([p[q] for _, p in done]) for q in range(3))
+        if grid is None:
+            res = resolution_m or 2.0 * models[0].gsd_m(height_m=float(np.nanmedian(h)))
+            grid = _grid_of(lon, lat, res, crs, ell)
+        per_pair = [(c, grid_points(*p[:3], resolution_m=1.0, grid=grid, ellipsoid=ell)) for c, p in done]
+    else:
+        per_pair = done
+    stats = {"weighting": weighting}
+    pw = [c.base_to_height ** 2 if weighting == "base_to_height" else 1.0 for c, _ in done]
+    if fusion == "points":
+        w = np.concatenate([np.full(p[0].shape, wk) for wk, (_, p) in zip(pw, done)])
+        dsm = grid_points(lon, lat, h, resolution_m=1.0, grid=grid, ellipsoid=ell,
+                          weights=None if weighting == "none" else w)
+    else:
+        agree = agree_m if agree_m is not None else 2.0 * abs(grid.transform.a)
+        dsm, more = fuse_dsms([d for _, d in per_pair], agree_m=agree, min_agree=min_agree,
+                              weights=None if weighting == "none" else pw)
+        stats.update(more, agree_m=agree)
+    return dsm, per_pair, stats
+
+
+def _pair_rows(choices, runs, per_pair):
+    """Every pair's row of the summary: its choice, and for those run their figures (or why they failed)."""
+    cells = {id(c): int(np.isfinite(d.height).sum()) for c, d in per_pair}
+    ran = {id(c): s for c, _, s in runs}
+    rows = []
+    for c in choices:
+        row = c.as_dict()
+        if id(c) in ran:
+            s = ran[id(c)]
+            row.update(s if isinstance(s, dict) else {"failed": s})
+        if id(c) in cells:
+            row["cells_with_height"] = cells[id(c)]
+        rows.append(row)
+    return rows
+
+
 def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None, crs=None, grid=None, dem=None,
               dem_margin_m: float = 5.0, height_m: float | None = None, fusion: str | None = None,
               max_pairs_per_image: int = 2, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
@@ -334,41 +375,14 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
     if not done:
         raise RectificationError("no chosen pair could be matched: " +
                                  "; ".join(f"{c.i}-{c.j}: {s}" for c, _, s in runs))
-    if not satellite:
-        lon, lat, h = (np.concatenate([p[q] for _, p in done]) for q in range(3))
-        if grid is None:
-            res = resolution_m or 2.0 * models[0].gsd_m(height_m=float(np.nanmedian(h)))
-            grid = _grid_of(lon, lat, res, crs, models[0].ellipsoid)
-        per_pair = [(c, grid_points(*p[:3], resolution_m=1.0, grid=grid, ellipsoid=models[0].ellipsoid))
-                    for c, p in done]
-    else:
-        per_pair = done
-    stats = {"weighting": weighting}
-    pw = [c.base_to_height ** 2 if weighting == "base_to_height" else 1.0 for c, _ in done]
-    if fusion == "points":
-        w = np.concatenate([np.full(p[0].shape, wk) for wk, (_, p) in zip(pw, done)])
-        dsm = grid_points(lon, lat, h, resolution_m=1.0, grid=grid, ellipsoid=models[0].ellipsoid,
-                          weights=None if weighting == "none" else w)
-    else:
-        agree = agree_m if agree_m is not None else 2.0 * abs(grid.transform.a)
-        dsm, more = fuse_dsms([d for _, d in per_pair], agree_m=agree, min_agree=min_agree,
-                              weights=None if weighting == "none" else pw)
-        stats.update(more)
-        stats["agree_m"] = agree
+    dsm, per_pair, stats = _fuse(done, models, satellite, grid, resolution_m, crs, fusion, weighting, agree_m,
+                                 min_agree)
     if pair_dsms is not None:
         pair_dsms.extend(per_pair)
-    cells = {id(c): int(np.isfinite(d.height).sum()) for c, d in per_pair}
-    pairs = []
-    for c in choices:
-        row = c.as_dict()
-        for rc, _, s in runs:
-            if rc is c:
-                row.update(s if isinstance(s, dict) else {"failed": s})
-                if id(c) in cells:
-                    row["cells_with_height"] = cells[id(c)]
-        pairs.append(row)
+    pairs = _pair_rows(choices, runs, per_pair)
     summary = {"images": len(images), "scene_height_m": h0, "satellite": satellite, "fusion": fusion, **stats,
                "pairs": pairs, "pairs_used": len(done), "cells": int(dsm.height.size),
-               "cells_with_height": int(np.isfinite(dsm.height).sum()), "resolution_m": float(abs(grid.transform.a)),
+               "cells_with_height": int(np.isfinite(dsm.height).sum()),
+               "resolution_m": float(abs(dsm.grid.transform.a)),
                "points": int(dsm.count.sum())}
     return dsm, summary
