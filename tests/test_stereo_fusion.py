@@ -159,7 +159,7 @@ def test_select_pairs_of_the_triplet(triplet):
     assert all(p.selected for p in pairs)
     one = select_pairs(models, h0, max_pairs_per_image=1)
     assert [(p.i, p.j) for p in one if p.selected] == [(0, 2)]
-    assert all("already in 1 better pairs" in p.reason for p in one if not p.selected)
+    assert all("already in 1 chosen pairs" in p.reason for p in one if not p.selected)
     far = select_pairs(models, h0, min_overlap=0.5)
     assert not geo_of(far)[(0, 2)].selected and "overlap 0.3" in geo_of(far)[(0, 2)].reason
 

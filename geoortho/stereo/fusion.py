@@ -4,7 +4,8 @@
   that the other image sees; the smaller of the two) and its base-to-height ratio ``2 tan(a / 2)`` (``a``: the
   angle between the two rays through the overlap's centre), from the sensor models alone (any plugin).
 * :func:`select_pairs`: every pair's geometry, the pairs outside ``min_overlap`` or ``base_to_height`` rejected,
-  the others taken best first (overlap times base-to-height up to ``bh_target``) while both images are in fewer than
+  the others chosen greedily by the ground they add (new ground, and a quarter as much for ground chosen pairs
+  see already) times their base-to-height up to ``bh_target``, while both images are in fewer than
   ``max_pairs_per_image`` chosen pairs; each pair's reason is kept for the report.
 * :func:`fused_dsm`: the chosen pairs matched (frame pairs: :func:`~geoortho.stereo.pipeline.pair_points`; satellite
   pairs: :func:`~geoortho.stereo.satellite.satellite_dsm` on the common grid) and fused, by one of two methods:
@@ -133,15 +134,40 @@ def scene_height(models, *, dem=None, height_m: float | None = None, images=None
     return mid
 
 
+def _ground_lattice(models, height_m, n):
+    """An ``n x n`` lattice of ground points over the images' footprints at ``height_m``, and which image sees
+    which point (``(len(models), n * n)`` bool)."""
+    lons, lats = zip(*(m.footprint(height_m=height_m) for m in models))
+    lon, lat = np.concatenate(lons), np.concatenate(lats)
+    gl, ga = np.meshgrid(np.linspace(lon.min(), lon.max(), n), np.linspace(lat.min(), lat.max(), n))
+    seen = []
+    for m in models:
+        with np.errstate(invalid="ignore"):
+            c, r = m.ground_to_image(gl.ravel(), ga.ravel(), np.full(gl.size, height_m))
+            seen.append(np.isfinite(c) & (c >= 0) & (c <= m.width) & (r >= 0) & (r <= m.height))
+    return np.array(seen)
+
+
 def select_pairs(models, height_m: float, *, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
-                 bh_target: float = 0.3, max_pairs_per_image: int = 2) -> list[PairChoice]:
-    """Every pair's :class:`PairChoice` (see the module docstring), selected ones first, best first."""
+                 bh_target: float = 0.3, max_pairs_per_image: int = 2, redundancy: float = 0.25,
+                 lattice: int = 48) -> list[PairChoice]:
+    """Every pair's :class:`PairChoice`, selected ones first in the order chosen.
+
+    Pairs with less than ``min_overlap`` or a base-to-height ratio outside ``base_to_height`` are refused. The
+    others are chosen greedily, while both images are in fewer than ``max_pairs_per_image`` chosen pairs, by their
+    gain: the ground they both see (an ``lattice x lattice`` lattice over the footprints at ``height_m``) that no
+    chosen pair sees yet, plus ``redundancy`` times what chosen pairs see already (a second pair there still
+    improves the median), as a fraction of the ground any image sees, times ``min(B/H, bh_target) / bh_target``
+    (heights are less precise at a short base).
+    """
     if max_pairs_per_image < 1:
         raise ConfigError(f"the pairs per image must be at least 1, got {max_pairs_per_image}",
                           field="max_pairs_per_image")
     if not 0 <= min_overlap < 1:
         raise ConfigError(f"the minimum overlap must be in [0, 1), got {min_overlap}", field="min_overlap")
     bh_lo, bh_hi = base_to_height
+    seen = _ground_lattice(models, height_m, lattice)
+    total = max(1, int(seen.any(axis=0).sum()))
     cands, out = [], []
     for i, j in itertools.combinations(range(len(models)), 2):
         ov, bh = pair_geometry(models[i], models[j], height_m)
@@ -150,19 +176,31 @@ def select_pairs(models, height_m: float, *, min_overlap: float = 0.3, base_to_h
         elif not bh_lo <= bh <= bh_hi:
             out.append(PairChoice(i, j, ov, bh, False, f"base/height {bh:.3f} outside {bh_lo:g}..{bh_hi:g}"))
         else:
-            cands.append((ov * min(bh, bh_target) / bh_target, i, j, ov, bh))
+            cands.append((i, j, ov, bh, seen[i] & seen[j], min(bh, bh_target) / bh_target))
     used = np.zeros(len(models), int)
+    covered = np.zeros(seen.shape[1], bool)
     chosen = []
-    for score, i, j, ov, bh in sorted(cands, key=lambda c: (-c[0], c[1], c[2])):
-        if used[i] >= max_pairs_per_image or used[j] >= max_pairs_per_image:
-            full = i if used[i] >= max_pairs_per_image else j
-            out.append(PairChoice(i, j, ov, bh, False, f"image {full} is already in {max_pairs_per_image} "
-                                                       f"better pairs (score {score:.3f})"))
-            continue
+    while True:
+        free = [c for c in cands if used[c[0]] < max_pairs_per_image and used[c[1]] < max_pairs_per_image]
+        if not free:
+            break
+        gains = [float((both & ~covered).sum() + redundancy * (both & covered).sum()) / total * q
+                 for i, j, ov, bh, both, q in free]
+        k = int(np.argmax(gains))
+        i, j, ov, bh, both, q = free[k]
+        cands.remove(free[k])
+        new, again = 100.0 * (both & ~covered).sum() / total, 100.0 * (both & covered).sum() / total
         used[i] += 1
         used[j] += 1
-        chosen.append(PairChoice(i, j, ov, bh, True, f"overlap {ov:.2f}, base/height {bh:.3f}: score {score:.3f} "
+        covered |= both
+        chosen.append(PairChoice(i, j, ov, bh, True, f"overlap {ov:.2f}, base/height {bh:.3f}: {new:.0f} % new "
+                                                     f"ground, {again:.0f} % seen again, gain {gains[k]:.3f} "
                                                      f"(rank {len(chosen) + 1})"))
+    for i, j, ov, bh, both, q in cands:
+        full = i if used[i] >= max_pairs_per_image else j
+        new = 100.0 * (both & ~covered).sum() / total
+        out.append(PairChoice(i, j, ov, bh, False, f"image {full} is already in {max_pairs_per_image} chosen "
+                                                   f"pairs (would add {new:.0f} % new ground)"))
     return chosen + out
 
 
