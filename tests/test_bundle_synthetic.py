@@ -197,3 +197,26 @@ def test_adjusted_models_and_report_are_written(adjusted, block, tmp_path):
         d = json.load(f)
     assert d["format"] == "geoortho-bundle-report" and len(d["images"]) == 9
     assert d["images"][0]["tie_after"]["rms_px"] < 1.0
+
+
+def test_check_points_stated_far_from_the_truth_are_still_measured(block):
+    """Check points whose stated coordinates are far from the truth (400 m above the ground, above the cameras, and
+    150 m east) are intersected from their rays, not started from those coordinates: their errors are the stated
+    offsets, to the block's precision (a start at the stated position is behind the cameras: nothing measured)."""
+    c = block["control"]
+    frame = LocalFrame(*block["truth"][4].centre_geodetic[:2], GROUND_H)
+    chk = np.array([k == "check" for k in c.kind])
+    enu = frame.from_geodetic(c.lon, c.lat, c.h)
+    shift = np.where(chk[:, None], [150.0, 0.0, 400.0], 0.0)
+    lon, lat, h = frame.to_geodetic(enu + shift)
+    assert h[chk].min() > max(m.centre_geodetic[2] for m in block["truth"])  # above every camera
+    far = ControlPoints(c.ids, lon, lat, h, c.sigma_m, c.kind, c.obs_point, c.obs_image, c.obs_xy, c.obs_sigma_px)
+    cfg = BundleConfig(tie_sigma_px=TIE_NOISE_PX, parameter_sigma={"east_m": 0.5, "north_m": 0.5, "up_m": 0.5})
+    res = adjust_block(block["start"], block["tracks"], image_names=block["names"], control=far,
+                       terrain=ConstantHeight(GROUND_H), config=cfg)
+    pts = res.report["check_points"]["points"]
+    assert len(pts) >= 8
+    # the points' errors in the block's tangent frame: -shift (the frames differ by metres: negligible rotation)
+    err = np.array([p["error_enu_m_after"] for p in pts], dtype=float)
+    assert np.isfinite(err).all(), err
+    assert np.sqrt(np.mean(np.sum((err - [-150.0, 0.0, -400.0]) ** 2, axis=1))) < 0.1, err

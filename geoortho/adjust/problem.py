@@ -16,7 +16,10 @@ The description is generic so that the same solver adjusts BAL cameras and, late
 * **Priors**: ``camera_prior`` and ``point_prior`` (:class:`Prior`) add ``((x - mean) / sigma)^2`` terms, e.g. GPS
   camera centres or surveyed ground control with their standard deviations; ``sigma = inf`` means no prior.
 * **Check points** (``check_points``) never enter the fit: their observations are set aside and, after the fit, the
-  points are intersected from the adjusted cameras and compared with their stated coordinates in ``points``.
+  points are intersected from the adjusted cameras and compared with their stated coordinates in ``points``. The
+  intersection starts at ``check_start`` where it is given and finite (e.g. the intersection of the points' rays),
+  else at the stated coordinates: a stated position far from where the rays meet (a placeholder height above the
+  cameras, a blunder in the file) is no start for it.
 * ``active`` marks the observations that enter the fit (outlier rejection turns some off).
 """
 
@@ -80,6 +83,7 @@ class Problem:
     camera_prior: Prior | None = None
     point_prior: Prior | None = None
     check_points: np.ndarray | None = None
+    check_start: np.ndarray | None = None
     active: np.ndarray | None = None
     camera_parameter_names: tuple[str, ...] = field(default=())
 
@@ -117,6 +121,11 @@ class Problem:
         self.fixed_camera_params = _mask(self.fixed_camera_params, (ncam, p), "fixed_camera_params")
         self.fixed_points = _mask(self.fixed_points, (npts,), "fixed_points")
         self.check_points = _mask(self.check_points, (npts,), "check_points")
+        if self.check_start is not None:
+            self.check_start = np.asarray(self.check_start, dtype=np.float64)
+            if self.check_start.shape != (npts, 3):
+                raise ConfigError(f"check_start must be (n, 3) like points, got {self.check_start.shape}",
+                                  field="check_start")
         self.active = ~np.zeros(nobs, bool) if self.active is None else _mask(self.active, (nobs,), "active")
 
     @property

@@ -367,9 +367,13 @@ def _announce(options: SolverOptions, result: SolverResult):
 
 
 def _intersect_check_points(problem: Problem, cams, pts, iterations: int = 20):
-    """Intersect check points from fixed cameras (Gauss-Newton per point, vectorized); return (points, errors)."""
+    """Intersect check points from fixed cameras (Gauss-Newton per point, vectorized, from ``problem.check_start``
+    where given, else from the stated coordinates); return (points, errors)."""
     pts = pts.copy()
     check = problem.check_points
+    if problem.check_start is not None:
+        start = check & np.isfinite(problem.check_start).all(axis=1)
+        pts[start] = problem.check_start[start]
     m = problem.active & check[problem.pt_idx]
     truth = problem.points[check]
     if not m.any():

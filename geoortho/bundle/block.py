@@ -10,7 +10,8 @@ parameters (:meth:`~geoortho.sensor.SensorModel.parameters`) and whose points ar
   parallel or the intersection does not project back into every image.
 * **GCPs** have priors on their stated coordinates (``sigma_m`` east, north, up) and their image observations enter
   the fit; **check points** never do: after the fit they are intersected from the adjusted models (cameras held
-  fixed) and their errors are reported in metres (east, north, up).
+  fixed, starting from the intersection of their rays, not from their stated coordinates) and their errors are
+  reported in metres (east, north, up).
 * **Camera priors**: every parameter gets a prior around its starting value with the standard deviation given by name
   in :attr:`BundleConfig.parameter_sigma`, else the model's own default (:meth:`SensorModel.prior_sigmas`, which
   also turns :attr:`BundleConfig.position_sigma_m` into a prior on a sensor position, e.g. a drone's GPS), otherwise
@@ -217,8 +218,8 @@ def adjust_block(models, tracks=None, *, image_names=None, control: ControlPoint
     cams0 = block.initial_cameras()
     obs = _observations(tracks, control if control is not None else ControlPoints.empty(), names, cfg)
     pts = _starting_points(block, cams0, obs, terrain, cfg)
-    obs, pts = _usable_observations(block, cams0, obs, pts, terrain, cfg)
-    problem, gcp_prior = _problem(block, cams0, obs, pts, terrain, cfg)
+    obs, pts, start = _usable_observations(block, cams0, obs, pts, terrain, cfg)
+    problem, gcp_prior = _problem(block, cams0, obs, pts, terrain, cfg, check_start=start)
     before, after, cov = _solve(problem, gcp_prior, block, cfg, progress)
     result = BlockResult(models=block.adjusted(after.cameras), initial_models=start_models, frame=frame,
                          problem=problem, before=before, after=after, kinds=obs.kinds, point_ids=obs.point_ids,
@@ -326,10 +327,12 @@ def _starting_points(block, cams0, obs: _Observations, terrain, cfg: BundleConfi
 
 
 def _usable_observations(block, cams0, obs: _Observations, pts, terrain, cfg: BundleConfig):
-    """Keep observations that project at the start (restarting far-off ties on the terrain) and points with rays
-    enough (ties and check points two, GCPs any); returns the subset and its points (unknown starts at 0)."""
+    """Keep observations that project at the start (restarting far-off ties on the terrain, check points from
+    :func:`_check_starts`) and points with rays enough (ties and check points two, GCPs any); returns the subset,
+    its points (unknown starts at 0) and the check points' starts."""
     npts = len(obs.kinds)
-    pred = block.project(cams0, np.nan_to_num(pts), obs.cam_idx, obs.pt_idx)
+    start = _check_starts(block, cams0, obs, pts, terrain)
+    pred = block.project(cams0, np.nan_to_num(start), obs.cam_idx, obs.pt_idx)
     if obs.n_tie:
         # a tie point whose start is far off in some image was intersected wrongly: start it on the terrain instead
         err = np.hypot(*(pred - obs.xy).T)
@@ -337,16 +340,39 @@ def _usable_observations(block, cams0, obs: _Observations, pts, terrain, cfg: Bu
         if far.any():
             redo = np.unique(obs.pt_idx[far])
             alt = on_terrain(block, cams0, obs.cam_idx, obs.pt_idx, obs.xy, npts, terrain)
-            pts[redo] = alt[redo]
-            pred = block.project(cams0, np.nan_to_num(pts), obs.cam_idx, obs.pt_idx)
-    usable = np.isfinite(pred).all(axis=1) & np.isfinite(pts[obs.pt_idx]).all(axis=1)
+            pts[redo] = start[redo] = alt[redo]
+            pred = block.project(cams0, np.nan_to_num(start), obs.cam_idx, obs.pt_idx)
+    usable = np.isfinite(pred).all(axis=1) & np.isfinite(start[obs.pt_idx]).all(axis=1)
     counts = np.bincount(obs.pt_idx[usable], minlength=npts)
     usable &= ~((obs.kinds[obs.pt_idx] != "gcp") & (counts[obs.pt_idx] < 2))  # tie and check points need two rays
     counts = np.bincount(obs.pt_idx[usable], minlength=npts)
     keep_pt = (counts > 0) | (obs.kinds == "gcp")
-    pts = pts[keep_pt]
+    pts, start = pts[keep_pt], start[keep_pt]
     pts[~np.isfinite(pts)] = 0.0
-    return obs.subset(usable, keep_pt), pts
+    return obs.subset(usable, keep_pt), pts, start
+
+
+def _check_starts(block, cams0, obs: _Observations, pts, terrain):
+    """``pts`` with each check point where its intersection will start: the least-squares intersection of its rays
+    (the models as they start), else its stated coordinates, else on the terrain along its first ray, the first of
+    these in front of every camera that sees it. The stated coordinates only grade a check point: they may be far
+    from where its rays meet (a placeholder height above the cameras, a blunder in the file)."""
+    chk = obs.kinds == "check"
+    start = pts.copy()
+    if not chk.any():
+        return start
+    m = chk[obs.pt_idx]
+    ci, pi = obs.cam_idx[m], obs.pt_idx[m]
+    sel = (ci, pi, obs.xy[m], len(obs.kinds), terrain)
+    todo = chk.copy()
+    for cand in (intersect_rays(block, cams0, *sel)[0], pts, on_terrain(block, cams0, *sel)):
+        finite = np.isfinite(cand).all(axis=1)
+        pred = block.project(cams0, np.nan_to_num(cand), ci, pi)
+        behind = np.bincount(pi[~np.isfinite(pred).all(axis=1)], minlength=len(chk)) > 0
+        good = todo & finite & ~behind
+        start[good] = cand[good]
+        todo &= ~good
+    return start
 
 
 def camera_priors(block, cams0, cfg: BundleConfig):
@@ -367,7 +393,7 @@ def camera_priors(block, cams0, cfg: BundleConfig):
     return prior_sigma, fixed
 
 
-def _problem(block, cams0, obs: _Observations, pts, terrain, cfg: BundleConfig):
+def _problem(block, cams0, obs: _Observations, pts, terrain, cfg: BundleConfig, check_start=None):
     """The solver's problem, and the point prior of the "before" solve (the GCPs' only: no terrain prior)."""
     prior_sigma, fixed = camera_priors(block, cams0, cfg)
     frame, kinds = block.frame, obs.kinds
@@ -388,7 +414,7 @@ def _problem(block, cams0, obs: _Observations, pts, terrain, cfg: BundleConfig):
                    sigma_px=obs.sigma_px, fixed_camera_params=fixed, fixed_points=fixed_pts,
                    camera_prior=Prior(mean=cams0.copy(), sigma=prior_sigma),
                    point_prior=Prior(mean=point_mean, sigma=point_sigma), check_points=kinds == "check",
-                   camera_parameter_names=tuple(f"p{k}" for k in range(block.n_camera_params))), gcp_prior
+                   check_start=check_start, camera_parameter_names=tuple(f"p{k}" for k in range(block.n_camera_params))), gcp_prior
 
 
 def _solve(problem: Problem, gcp_prior: Prior, block, cfg: BundleConfig, progress):
