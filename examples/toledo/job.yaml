@@ -21,5 +21,8 @@ adjust:
   enabled: true            # EXIF GPS priors (5, 5, 10 m) and automatic tie points
 accuracy:
   horizontal_only: true    # the check points' heights are placeholders
+  # each mark is tested against the other marks of its point (never against the stated position): a mark more than
+  # 10 m from its point's median is flagged, and the figures are given with every mark and without the flagged ones
+  mark_tolerance_m: 10
 mosaic:
   blend: multiband

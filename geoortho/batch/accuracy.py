@@ -8,7 +8,10 @@ seamline mismatch when there is one.
 
 Check points of unknown height (``accuracy.horizontal_only``) are measured as the orthos place them instead
 (:func:`plotted_checkpoints`): each image observation through its adjusted model onto the orthos' terrain, averaged
-per point, which needs neither the point's height nor rays that agree with each other.
+per point, which needs neither the point's height nor rays that agree with each other. Each of those marks is tested
+against the other marks of its point (:mod:`geoortho.batch.marks`: a mark on another feature is a blunder of the
+mark, not an error of the product), and the points are graded twice, with every mark and with the flagged marks
+left out; the flagged marks are listed with their offsets, never dropped silently.
 """
 
 from __future__ import annotations
@@ -54,55 +57,95 @@ def measured_checkpoints(control, report: dict, crs, *, horizontal_only: bool = 
     return (ids, x, y, h), (ids, x + dx, y + dy, h + err[:, 2])
 
 
-def plotted_checkpoints(control, models: dict, terrain, crs):
-    """Horizontal-only check points as the orthos place them: each image observation of a point through its image's
-    adjusted model onto the orthos' terrain (where that image's ortho shows the marked pixel), averaged over the
-    point's observations in the job's images. Returns ``(ids, x, y)`` stated and measured in ``crs`` and, per
-    point, each observation's image and offset from the stated position (``dx``, ``dy`` in ``crs``).
-
-    Needs no height of the point and no agreement between its observations' rays (unlike the adjustment's
-    intersection): what is measured is the product, as a person measuring the point in the orthos would.
-    """
+def plotted_marks(control, models: dict, terrain, crs) -> list[dict]:
+    """Every image mark of every point (control and check) in the job's images through its image's adjusted model
+    onto the orthos' terrain: where that image's ortho shows the marked pixel. One dict per mark: ``point``,
+    ``kind``, ``image``, ``lon``, ``lat`` and its offset from the point's stated position in ``crs`` (``dx``,
+    ``dy``). Marks in images outside the job, or whose ray misses the terrain, are left out."""
     from ..crs import transform_xy
 
     by_name = {}
     for image, m in models.items():
         by_name[os.path.basename(image)] = by_name[os.path.splitext(os.path.basename(image))[0]] = m
+    marks = []
+    for k, (i, name) in enumerate(zip(control.obs_point, control.obs_image)):
+        m = by_name.get(name) or by_name.get(os.path.splitext(name)[0])
+        if m is None:
+            continue  # an image outside the job
+        lon, lat, _ = m.image_to_ground_dem(control.obs_xy[k, 0], control.obs_xy[k, 1], terrain)
+        if not (np.isfinite(lon) and np.isfinite(lat)):
+            continue
+        i = int(i)
+        x, y = transform_xy("EPSG:4326", crs, np.array([float(lon), float(control.lon[i])]),
+                            np.array([float(lat), float(control.lat[i])]))
+        marks.append({"point": control.ids[i], "kind": control.kind[i], "image": name, "lon": float(lon),
+                      "lat": float(lat), "dx": round(float(x[0] - x[1]), 3), "dy": round(float(y[0] - y[1]), 3)})
+    return marks
+
+
+def plotted_checkpoints(control, marks: list[dict], crs, *, leave_out=()):
+    """Horizontal-only check points as the orthos place them: the mean of each check point's ``marks``
+    (:func:`plotted_marks`) whose ``status`` is not in ``leave_out``. Returns ``(ids, x, y)`` stated and measured
+    in ``crs`` and, per point, its marks (image, offset from the stated position, test status).
+
+    Needs no height of the point and no agreement between its marks' rays (unlike the adjustment's intersection):
+    what is measured is the product, as a person measuring the point in the orthos would.
+    """
+    from ..crs import transform_xy
+
     ids, sx, sy, mx, my, spread = [], [], [], [], [], []
     for i, (pid, kind) in enumerate(zip(control.ids, control.kind)):
-        if kind != "check":
+        own = [m for m in marks if m["point"] == pid and m.get("status") not in leave_out]
+        if kind != "check" or not own:
             continue
-        pts, names = [], []
-        for k in np.flatnonzero(control.obs_point == i):
-            name = control.obs_image[k]
-            m = by_name.get(name) or by_name.get(os.path.splitext(name)[0])
-            if m is None:
-                continue  # an image outside the job
-            lon, lat, _ = m.image_to_ground_dem(control.obs_xy[k, 0], control.obs_xy[k, 1], terrain)
-            if np.isfinite(lon) and np.isfinite(lat):
-                pts.append(transform_xy("EPSG:4326", crs, float(lon), float(lat)))
-                names.append(name)
-        if not pts:
-            continue
-        p = np.array(pts, float).reshape(-1, 2)
         x0, y0 = transform_xy("EPSG:4326", crs, float(control.lon[i]), float(control.lat[i]))
         ids.append(pid)
         sx.append(float(x0))
         sy.append(float(y0))
-        mx.append(float(p[:, 0].mean()))
-        my.append(float(p[:, 1].mean()))
-        spread.append([{"image": n, "dx": round(float(a - x0), 3), "dy": round(float(b - y0), 3)}
-                       for n, (a, b) in zip(names, p)])
+        mx.append(float(x0) + float(np.mean([m["dx"] for m in own])))
+        my.append(float(y0) + float(np.mean([m["dy"] for m in own])))
+        spread.append([{k: m[k] for k in ("image", "dx", "dy", "status", "from_median_m") if k in m} for m in own])
     t = tuple(ids)
     return (t, np.array(sx), np.array(sy)), (t, np.array(mx), np.array(my)), dict(zip(t, spread))
+
+
+def _grade(stated, measured, out_json, *, crs, options, gsd_m, mosaic, title) -> dict:
+    """:func:`geoortho.accuracy.assess` of one set of check points; its JSON and HTML beside ``out_json``."""
+    from ..accuracy import assess
+    from ..accuracy.report import write_report
+
+    mismatch = ((mosaic or {}).get("seam_mismatch_m") or {}).get("rms_m")
+    a = assess(stated, measured, gsd_m=gsd_m, class_cm=options.get("class_cm"), crs=crs,
+               survey_rmse_h_cm=options.get("survey_rmse_h_cm"),
+               seamline_mismatch_cm=None if mismatch is None else 100.0 * mismatch)
+    html = out_json[:-5] + ".html" if out_json.endswith(".json") else out_json + ".html"
+    write_report(a, html, out_json, title=title)
+    with open(out_json, encoding="utf-8") as f:
+        return {"json": out_json, "html": html, "assessment": json.load(f), "n": len(stated[0])}
+
+
+def _mark_test(control, plotted, crs, options, gsd_m) -> dict:
+    """Every mark plotted and tested (:mod:`geoortho.batch.marks`); the flagged ones listed."""
+    from .marks import FLAGGED, RULE, check_marks, default_tolerance_m
+
+    tol = options.get("mark_tolerance_m") or default_tolerance_m(gsd_m)
+    marks = check_marks(plotted_marks(control, *plotted, crs), tol)
+    flagged = [{k: m[k] for k in ("point", "kind", "image", "status", "from_median_m", "dx", "dy")}
+               for m in marks if m["status"] in FLAGGED]
+    return {"tolerance_m": tol, "rule": RULE, "marks": marks, "flagged": flagged}
 
 
 def grade_checkpoints(checkpoints, control_crs, adjust_report_path, out_json, *, crs, options, gsd_m,
                       mosaic=None, plotted=None) -> dict:
     """Grade the check points of the control files ``checkpoints`` (points of kind ``check``: a check-point file,
-    or the control CSV of held-out points); write the assessment's JSON and HTML beside ``out_json``."""
-    from ..accuracy import assess
-    from ..accuracy.report import write_report
+    or the control CSV of held-out points); write the assessment's JSON and HTML beside ``out_json``.
+
+    Check points of unknown height with ``plotted`` (``(models, terrain)``) are measured as the orthos place them,
+    every mark tested against its point's other marks (:mod:`geoortho.batch.marks`), and graded twice: with every
+    mark (``assessment``, ``out_json``) and with the flagged marks left out (``without_flagged``, its JSON
+    ``*-without-flagged.json``), the flagged marks listed under ``mark_test``.
+    """
+    from .marks import FLAGGED
     from ..bundle.control import read_control
 
     with open(adjust_report_path, encoding="utf-8") as f:
@@ -112,23 +155,29 @@ def grade_checkpoints(checkpoints, control_crs, adjust_report_path, out_json, *,
     for f in files[1:]:
         control = control.merged(read_control(f, crs=control_crs, kind="check"))
     horizontal = bool(options.get("horizontal_only"))
-    spread = None  # each observation's offset, when plotted
+    spread = test = None  # each mark's offset and the mark test, when plotted
     if horizontal and plotted is not None:  # (models, terrain): the check points as the orthos place them
-        stated, measured, spread = plotted_checkpoints(control, *plotted, crs)
+        test = _mark_test(control, plotted, crs, options, gsd_m)
+        stated, measured, spread = plotted_checkpoints(control, test["marks"], crs)
     else:
         stated, measured = measured_checkpoints(control, report, crs, horizontal_only=horizontal)
     if not stated[0]:
         return {"outputs": [], "n": 0, "horizontal_only": horizontal, "assessment": None,
                 "why": "no check point could be measured (none is seen in the job's images, or their image "
                        "observations do not intersect)"}
-    mismatch = ((mosaic or {}).get("seam_mismatch_m") or {}).get("rms_m")
-    a = assess(stated, measured, gsd_m=gsd_m, class_cm=options.get("class_cm"), crs=crs,
-               survey_rmse_h_cm=options.get("survey_rmse_h_cm"),
-               seamline_mismatch_cm=None if mismatch is None else 100.0 * mismatch)
-    html = out_json[:-5] + ".html" if out_json.endswith(".json") else out_json + ".html"
-    write_report(a, html, out_json, title="Check-point accuracy of the orthomosaic")
-    with open(out_json, encoding="utf-8") as f:
-        d = json.load(f)
-    return {"outputs": [out_json, html], "json": out_json, "html": html, "assessment": d, "n": len(stated[0]),
-            "horizontal_only": horizontal, "measured": "plotted through the orthos" if spread is not None
-            else "intersected by the adjustment", "observations": spread}
+    kw = dict(crs=crs, options=options, gsd_m=gsd_m, mosaic=mosaic)
+    out = {**_grade(stated, measured, out_json, title="Check-point accuracy of the orthomosaic", **kw),
+           "horizontal_only": horizontal, "observations": spread,
+           "measured": "plotted through the orthos" if spread is not None else "intersected by the adjustment"}
+    out["outputs"] = [out["json"], out["html"]]
+    if test is not None:
+        out["mark_test"] = test
+        kept = plotted_checkpoints(control, test["marks"], crs, leave_out=FLAGGED)
+        out["without_flagged"] = {"n": len(kept[0][0]), "assessment": None, "points": list(kept[0][0]),
+                                  "left_out": sorted(set(stated[0]) - set(kept[0][0]))}
+        if kept[0][0]:
+            path = (out_json[:-5] if out_json.endswith(".json") else out_json) + "-without-flagged.json"
+            g = _grade(kept[0], kept[1], path, title="Check-point accuracy, flagged marks left out", **kw)
+            out["without_flagged"].update(g)
+            out["outputs"] += [g["json"], g["html"]]
+    return out

@@ -74,7 +74,7 @@ def _svg_bars(rows, width=520) -> str:
             f'{"".join(out)}</svg><p>Tie-point RMS per image, px: grey before, blue after.</p>')
 
 
-def _svg_errors(points, width=300) -> str:
+def _svg_errors(points, width=300, what="Check-point horizontal errors") -> str:
     if not points:
         return "<p>No check points.</p>"
     d = np.array([[p["dx"] or 0.0, p["dy"] or 0.0] for p in points], float)
@@ -86,7 +86,7 @@ def _svg_errors(points, width=300) -> str:
     axes = (f'<line x1="0" y1="{width / 2}" x2="{width}" y2="{width / 2}" stroke="#ccc"/>'
             f'<line x1="{width / 2}" y1="0" x2="{width / 2}" y2="{width}" stroke="#ccc"/>')
     return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{width}" style="border:1px solid '
-            f'#ccc">{axes}{dots}</svg><p>Check-point horizontal errors (x east, y north), half-width '
+            f'#ccc">{axes}{dots}</svg><p>{what} (x east, y north), half-width '
             f'{100 * r:.1f} cm.</p>')
 
 
@@ -117,6 +117,30 @@ def _how_measured(acc: dict) -> str:
                   if acc.get("horizontal_only") else "")
 
 
+def _statement(acc: dict) -> str:
+    return (acc.get("edition2") or {}).get("statement") or (acc.get("edition2") or {}).get("horizontal", "") or "-"
+
+
+def _accuracy_rows(res: dict) -> dict:
+    """The summary's check-point rows: the figures with every mark and, after the mark test, without the flagged
+    marks (which are named)."""
+    acc = res.get("assessment") or {}
+    rows = {"check points": res.get("why") or acc.get("n", "-"), "check points measured": _how_measured(res),
+            "RMSE_H (m)" + (", every mark" if res.get("mark_test") else ""): acc.get("rmse_h", "-"),
+            "ASPRS statement" + (", every mark" if res.get("mark_test") else ""): _statement(acc)}
+    test = res.get("mark_test")
+    if test:
+        wf = res.get("without_flagged") or {}
+        a = wf.get("assessment") or {}
+        rows[f"marks flagged (tolerance {test['tolerance_m']:g} m)"] = "; ".join(
+            f"{m['point']} in {m['image']} ({m['status']}, {m['from_median_m']} m from its point's median)"
+            for m in test["flagged"]) or "none"
+        left = f" ({', '.join(wf['left_out'])} left out: no unflagged mark)" if wf.get("left_out") else ""
+        rows["RMSE_H (m), flagged marks left out"] = f"{a.get('rmse_h', '-')} over {wf.get('n', 0)} points{left}"
+        rows["ASPRS statement, flagged marks left out"] = _statement(a)
+    return rows
+
+
 def render_html(job, plan, results: dict, seconds: dict) -> str:
     adj = results.get("adjust") or {}
     acc = (results.get("accuracy") or {}).get("assessment") or {}
@@ -126,23 +150,22 @@ def render_html(job, plan, results: dict, seconds: dict) -> str:
         with open(adj["report"], encoding="utf-8") as f:
             rep = json.load(f)
         tie_rows = [(i["image"], i["tie_before"].get("rms_px"), i["tie_after"].get("rms_px")) for i in rep["images"]]
-    statement = (acc.get("edition2") or {}).get("statement") or (acc.get("edition2") or {}).get("horizontal", "")
     summary = {"images": len(plan.images), "output CRS": plan.crs_name, "pixel size": f"{plan.res:g} {plan.unit}",
                "mosaic": mos.get("mosaic", "-"), "mosaic shape (rows, cols)": mos.get("shape", "-"),
                "seam mismatch RMS (m)": (mos.get("seam_mismatch_m") or {}).get("rms_m", "-"),
-               "check points": (results.get("accuracy") or {}).get("why") or acc.get("n", "-"),
-               "check points measured": _how_measured(results.get("accuracy") or {}),
-               "RMSE_H (m)": acc.get("rmse_h", "-"),
-               "ASPRS statement": statement or "-"}
+               **_accuracy_rows(results.get("accuracy") or {})}
     times = {k: f"{v:.1f} s (summed over tasks)" if k not in ("plan", "total") else f"{v:.1f} s"
              for k, v in seconds.items()}
+    wf = ((results.get("accuracy") or {}).get("without_flagged") or {}).get("assessment") or {}
+    kept = (f'<div>{_svg_errors(wf.get("points") or [], what="The same, flagged marks left out")}</div>'
+            if wf else "")
     seam = _seam_png(mos["index"]) if mos.get("index") and os.path.exists(mos["index"]) else "<p>No mosaic.</p>"
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>geoortho batch report</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}th{{text-align:left;padding-right:1em}}
 pre{{background:#f6f6f6;padding:1em;overflow:auto}}.row{{display:flex;gap:2em;flex-wrap:wrap}}</style></head><body>
 <h1>geoortho batch report</h1><table>{_rows(summary)}</table>
 <h2>Footprints</h2><div class="row"><div>{_svg_footprints(plan)}</div><div><h3>Seam map</h3>{seam}</div></div>
-<h2>Adjustment</h2><div class="row"><div>{_svg_bars(tie_rows)}</div><div>{_svg_errors(acc.get("points") or [])}</div></div>
+<h2>Adjustment</h2><div class="row"><div>{_svg_bars(tie_rows)}</div><div>{_svg_errors(acc.get("points") or [])}</div>{kept}</div>
 <h2>Stage times</h2><table>{_rows(times)}</table>
 <h2>Job settings</h2><pre>{html.escape(yaml.safe_dump(job.settings, sort_keys=False))}</pre>
 </body></html>

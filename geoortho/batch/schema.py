@@ -115,6 +115,10 @@ SCHEMA: dict = {
             "horizontal_only": _key({"type": "boolean"}, False,
                                     "The check points' heights are unknown (placeholders): grade their horizontal "
                                     "errors only (the ASPRS horizontal figures; no vertical ones)."),
+            "mark_tolerance_m": _key({"type": ["number", "null"], "exclusiveMinimum": 0}, None,
+                                     "Horizontal-only check points: a mark farther than this (metres) from the "
+                                     "median of its point's marks is flagged (a blunder test; the figures are "
+                                     "given with and without the flagged marks); null: 50 ground pixels."),
         }),
         "cluster": _obj("Where the tasks run (Dask distributed).", {
             "scheduler": _key({"type": ["string", "null"]}, None,
