@@ -181,6 +181,20 @@ def test_feature_stack_gathers_exactly_what_each_layer_holds():
     np.testing.assert_array_equal(stack.nadir(lab, rr, cc), np.array(want, np.float32).astype(np.float64))
 
 
+@pytest.mark.parametrize("density", [0.001, 0.3, 0.9])
+def test_opencv_distances_equal_scipys(density):
+    """The seam band and the blends' distances (OpenCV's exact transform) are SciPy's, bit for bit."""
+    from geoortho.mosaic.distance import edt32, edt64
+
+    rng = np.random.default_rng(int(density * 1000))
+    m = rng.random((130, 170)) > density
+    m[40:90, 20:150] = True  # a large region far from any False pixel
+    m[0, 0] = False
+    want = ndimage.distance_transform_edt(m)
+    np.testing.assert_array_equal(edt64(m), want)
+    np.testing.assert_array_equal(edt32(m), want.astype(np.float32))
+
+
 def test_height_above_ground_finds_buildings():
     dsm = np.full((80, 80), 300.0) + np.linspace(0, 5, 80)[None, :]  # a gentle slope
     dsm[20:35, 20:40] += 9.0

@@ -25,6 +25,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
+from .distance import edt32
 
 MODES = ("none", "feather", "multiband")
 
@@ -126,7 +127,7 @@ def _signed_distance(inside):
         return np.full(inside.shape, np.inf, np.float32)
     if not inside.any():
         return np.full(inside.shape, -np.inf, np.float32)
-    return (ndimage.distance_transform_edt(inside) - ndimage.distance_transform_edt(~inside)).astype(np.float32)
+    return edt32(inside) - edt32(~inside)
 
 
 def _grown(sl, px, shape):
@@ -232,7 +233,7 @@ def _multiband(images, labels, present, out, options):
     for b in range(out.shape[0]):
         res[b] = _collapse([a / np.maximum(dn, 1e-6) for a, dn in zip(acc[b], den)])
     # near the seams only, with a smooth ramp back to the labelled image
-    dist = ndimage.distance_transform_edt(~seam).astype(np.float32)
+    dist = edt32(~seam)
     near = float(options.near_px)
     alpha = np.clip((near - dist) / (near / 3.0), 0.0, 1.0)
     return np.where(mosaic_valid, out + alpha * (res - out), 0).astype(np.float32)

@@ -29,6 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import ConfigError
+from .distance import edt64
 from .mincut import min_cut
 
 
@@ -156,7 +157,7 @@ def seam_band(labels: np.ndarray, coverage: np.ndarray, band_px: float) -> np.nd
     b = label_boundaries(labels)
     if not b.any():
         return b
-    d = ndimage.distance_transform_edt(~b)
+    d = edt64(~b)
     return (d <= band_px) & (coverage >= 2)
 
 
@@ -309,6 +310,25 @@ def _pair_cost(at, x, y, lx, ly, h, weights: SeamWeights):
     return np.where((lx == ly) | (lx < 0) | (ly < 0), 0.0, cost)
 
 
+def _move_costs(stack: FeatureStack, Lp, a: int, Lq, P, Q, h, weights: SeamWeights):
+    """Seam costs of edges P-Q for an alpha-expansion: ``A`` between their labels ``Lp`` and ``Lq``, ``B`` between
+    ``Lp`` and alpha, ``C`` between alpha and ``Lq``. Where ``Lp == Lq`` (all but the seam edges), ``A`` is 0 and
+    ``C`` is ``B`` (the cost is symmetric, to the bit): only the seam edges gather ``Lq``'s features."""
+    La = np.full(Lp.size, a, Lp.dtype)
+    at = {(n, e): stack.gather(lab, *pt) for n, lab in (("p", Lp), ("a", La)) for e, pt in (("P", P), ("Q", Q))}
+    B = _pair_cost(at, "p", "a", Lp, La, h, weights)
+    A, C = np.zeros(B.shape, B.dtype), B.copy()
+    s = np.flatnonzero(Lp != Lq)
+    if s.size:
+        sub = {k: (f[s], ok[s]) for k, (f, ok) in at.items()}
+        for e, pt in (("P", P), ("Q", Q)):
+            sub[("q", e)] = stack.gather(Lq[s], pt[0][s], pt[1][s])
+        hs = None if h is None else h[s]
+        A[s] = _pair_cost(sub, "p", "q", Lp[s], Lq[s], hs, weights)
+        C[s] = _pair_cost(sub, "a", "q", La[s], Lq[s], hs, weights)
+    return A, B, C
+
+
 def _expand(labels, band, alpha: Layer, stack: FeatureStack, hag, weights):
     """One alpha-expansion move for layer ``alpha``; updates ``labels`` in place, returns pixels switched."""
     R, C = labels.shape
@@ -346,16 +366,10 @@ def _expand(labels, band, alpha: Layer, stack: FeatureStack, hag, weights):
         qr, qc = pr + dr, pc + dc
         if pr.size == 0:
             continue
-        Lp, La, Lq = L[pr, pc], np.full(pr.size, a, L.dtype), L[qr, qc]
         P = (pr + r0, pc + c0)
         Q = (qr + r0, qc + c0)
-        # each image's features at both ends, gathered once for the three label pairs
-        at = {(n, e): stack.gather(lab, *pt) for n, lab in (("p", Lp), ("a", La), ("q", Lq))
-              for e, pt in (("P", P), ("Q", Q))}
         h = None if hag is None else 0.5 * (hag[P] + hag[Q])
-        A = _pair_cost(at, "p", "q", Lp, Lq, h, weights)
-        B = _pair_cost(at, "p", "a", Lp, La, h, weights)
-        Cc = _pair_cost(at, "a", "q", La, Lq, h, weights)
+        A, B, Cc = _move_costs(stack, L[pr, pc], a, L[qr, qc], P, Q, h, weights)
         ap, aq = active[pr, pc], active[qr, qc]
         npn, nqn = node[pr, pc], node[qr, qc]
         m = ap & ~aq  # q fixed at its label
