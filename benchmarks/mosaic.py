@@ -14,7 +14,14 @@ offsets, vignetting and leaning buildings; truth known) and the Pleiades pair's 
 
 Figures, every output brought onto the same grid:
 
-- ``time``: median wall time of the mosaic step (inputs prepared beforehand), and its ratio to geoortho's;
+- ``time``: median wall time of the mosaic step (inputs prepared beforehand), every tool a command-line process on
+  the same orthos (geoortho with ``--no-quality``: no measurement after the mosaic, as the peers make none), and its
+  ratio to geoortho's; ``cpu``: the child's CPU time (user + system), steadier than the wall on a shared machine;
+- ``outputs``: what each run wrote. geoortho's default is a COG with overviews, the source-index COG and the seamline
+  GeoPackage; OTB and enblend write one plain GTiff. The row ``mosaic only`` is geoortho with ``--no-index
+  --no-seamlines --co OVERVIEWS=NONE`` (the same mosaic pixels as the default), the closest to the peers' output;
+- the start-up line: each tool's wall and CPU doing nothing (``--version``, ``--help``): the share of a small
+  mosaic's time that no mosaic work changes;
 - ``vis``: seam visibility, the mean radiometric step across seams in excess of the sources' own steps
   (:func:`geoortho.mosaic.quality.seam_visibility`), the seams of every output found the same way
   (:func:`~geoortho.mosaic.quality.effective_labels`: the source each pixel resembles), both judged against the
@@ -40,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -133,10 +141,7 @@ def run_geoortho(scene, work, blend, lean=False):
            "--no-quality", "--overwrite", "-q"]
     if lean:
         cmd += ["--no-index", "--no-seamlines", "--co", "OVERVIEWS=NONE"]
-
-    def f():
-        subprocess.run(cmd, check=True, capture_output=True)
-    return f, out
+    return cmd, out
 
 
 def outputs_of(path: Path) -> str:
@@ -160,12 +165,8 @@ def startup_seconds(repeat: int) -> dict:
         cmds["otbcli_Mosaic -help"] = ["otbcli_Mosaic", "-help"]
     out = {}
     for name, cmd in cmds.items():
-        times = []
-        for _ in range(repeat):
-            t = time.perf_counter()
-            subprocess.run(cmd, capture_output=True)
-            times.append(time.perf_counter() - t)
-        out[name] = statistics.median(times)
+        runs = [timed(cmd, check=False) for _ in range(repeat)]
+        out[name] = (statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs))
     return out
 
 
@@ -176,10 +177,7 @@ def run_otb(scene, work, harmo):
            "-nodata", "0"]
     if harmo:
         cmd += ["-harmo.method", "band", "-harmo.cost", "rmse"]
-
-    def f():
-        subprocess.run(cmd, check=True, capture_output=True)
-    return f, out
+    return cmd, out
 
 
 def run_enblend(scene, work, grid, imgs, dtype):
@@ -195,10 +193,17 @@ def run_enblend(scene, work, grid, imgs, dtype):
                 ds.write(np.where(v, top, 0).astype(dtype), d.shape[0] + 1)
             ins.append(str(p))
     out = work / "enblend.tif"
+    return ["enblend", "-o", str(out), *ins], out
 
-    def f():
-        subprocess.run(["enblend", "-o", str(out), *ins], check=True, capture_output=True)
-    return f, out
+
+def timed(cmd, check=True) -> tuple[float, float]:
+    """Wall time and CPU time (user + system, the child's) of one run of ``cmd``."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    subprocess.run(cmd, check=check, capture_output=True)
+    wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def scores(m, v, imgs, block):
@@ -242,17 +247,15 @@ def bench(scene, work, repeat):
     else:
         print("enblend not installed (Debian enblend): skipped")
     rows = []
-    for name, (f, out) in runs.items():
-        times = []
-        for _ in range(repeat):
-            t = time.perf_counter()
-            f()
-            times.append(time.perf_counter() - t)
+    for name, (cmd, out) in runs.items():
+        times = [timed(cmd) for _ in range(repeat)]
         m, v = onto(out, grid, count)
-        rows.append((name, statistics.median(times), scores(m, v, imgs, scene["block"]), outputs_of(out)))
+        s = scores(m, v, imgs, scene["block"])
+        s["cpu"] = statistics.median(t[1] for t in times)
+        rows.append((name, statistics.median(t[0] for t in times), s, outputs_of(out)))
     base_t, base = rows[0][1], rows[0][2]
     print(f"\n{scene['name']}  (median of {repeat}; ratios against {rows[0][0]})")
-    cols = ["vis", "sharp"] + (["vis_truth", "rmse"] if scene["block"] is not None else [])
+    cols = ["cpu", "vis", "sharp"] + (["vis_truth", "rmse"] if scene["block"] is not None else [])
     print(f"{'method':36s} {'time s':>8s} {'x':>6s} " + " ".join(f"{c:>10s} {'x':>6s}" for c in cols)
           + "  outputs")
     for name, t, s, what in rows:
@@ -447,8 +450,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     print(f"load average at start: {os.getloadavg()[0]:.1f}")
     if a.scene != "large":
-        print("every tool runs as a command-line process on the same orthos; start-up (median wall, nothing done): "
-              + ", ".join(f"{k} {v:.2f} s" for k, v in startup_seconds(a.repeat).items()))
+        print("every tool runs as a command-line process on the same orthos; start-up, nothing done (median wall / "
+              "CPU): " + ", ".join(f"{k} {w:.2f} / {c:.2f} s" for k, (w, c) in startup_seconds(a.repeat).items()))
     with tempfile.TemporaryDirectory(prefix="geoortho-mosaic-bench-") as tmp:
         work = Path(tmp)
         syn = synthetic_scene(work) if a.scene in ("synthetic", "all") else None
