@@ -220,3 +220,23 @@ def test_check_point_with_one_ray_reports_nan_not_a_crash():
     result = solve(problem)
     err = result.check_point_errors
     assert np.isnan(err[0]).all() and np.isfinite(err[1:]).all()
+
+
+def test_check_point_whose_rays_do_not_meet_is_not_measured():
+    """A check point marked where two cameras' rays are parallel (marks of two different features) has no
+    intersection: its error is NaN (not measured), not wherever Gauss-Newton had wandered off to; the others stay."""
+    problem, cams, pts = _control_block()
+    d = pts[0] - _centres(cams)[0]
+    d /= np.linalg.norm(d)
+    far = _centres(cams)[4] + 1e9 * d  # camera 4's pixel of camera 0's ray direction
+    m = BALCameraModel()
+    k = 12  # the first check point: observed in cameras 0 and 4 only
+    obs_k = np.vstack([m.project(cams, pts[None, 0], np.array([0]), np.array([0])),
+                       m.project(cams, far[None], np.array([4]), np.array([0]))])
+    keep = problem.pt_idx != k
+    p = problem.replace(cam_idx=np.r_[problem.cam_idx[keep], 0, 4], pt_idx=np.r_[problem.pt_idx[keep], k, k],
+                        observed=np.vstack([problem.observed[keep], obs_k]), active=None, sigma_px=SIGMA_PX)
+    res = solve(p)
+    assert np.isnan(res.check_point_errors[0]).all(), res.check_point_errors[0]
+    assert np.isfinite(res.check_point_errors[1:]).all()
+    assert np.sqrt(np.mean(res.check_point_errors[1:] ** 2)) < 0.2 * 0.025

@@ -368,7 +368,9 @@ def _announce(options: SolverOptions, result: SolverResult):
 
 def _intersect_check_points(problem: Problem, cams, pts, iterations: int = 20):
     """Intersect check points from fixed cameras (Gauss-Newton per point, vectorized, from ``problem.check_start``
-    where given, else from the stated coordinates); return (points, errors)."""
+    where given, else from the stated coordinates); return (points, errors). The error is NaN for a point seen in
+    fewer than two images or whose intersection does not converge (rays that do not meet: marks of different
+    features)."""
     pts = pts.copy()
     check = problem.check_points
     if problem.check_start is not None:
@@ -398,6 +400,8 @@ def _intersect_check_points(problem: Problem, cams, pts, iterations: int = 20):
         pts += dp
         if not solvable.any() or np.max(np.abs(dp)) <= 1e-12 * (1 + np.max(np.abs(pts[solvable]))):
             break
+    else:  # a point still moving after every iteration has no intersection (rays that do not meet): not measured
+        solvable &= ~(np.abs(dp).max(axis=1) > 1e-6 * (1 + np.abs(pts).max(axis=1)))
     err = pts[check] - truth
     err[~solvable[check]] = np.nan
     return pts, err
