@@ -13,8 +13,6 @@ import os
 import sys
 import time
 
-from threadpoolctl import threadpool_limits
-
 from ..errors import ConfigError
 
 
@@ -52,14 +50,30 @@ def n_workers(workers: int | None) -> int:
     return workers
 
 
+_CONTROLLER = []
+
+
+def _blas_limited():
+    """BLAS limited to one thread while tiles run on several (one scan of the process's libraries per process:
+    :class:`threadpoolctl.ThreadpoolController` finds them, which alone is 30-60 ms)."""
+    if not _CONTROLLER:
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0].limit(limits=1, user_api="blas")
+
+
 def ordered_map(fn, items, workers: int):
-    """``fn(item)`` for every item, on ``workers`` threads, yielded in the items' order."""
+    """``fn(item)`` for every item, on ``workers`` threads, yielded in the items' order.
+
+    One item, or one worker, runs in the calling thread (nothing to share the cores with)."""
+    items = list(items)
+    if workers == 1 or len(items) <= 1:
+        for it in items:
+            yield fn(it)
+        return
     # parallelism is over tiles: BLAS thread pools would only fight the tile threads for the cores
-    with threadpool_limits(limits=1, user_api="blas"):
-        if workers == 1:
-            for it in items:
-                yield fn(it)
-            return
+    with _blas_limited():
         pending = collections.deque()
         with cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="geoortho-mosaic") as pool:
             try:
