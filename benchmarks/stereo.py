@@ -7,7 +7,8 @@ The pair is geoortho.synthetic's two-image block (known DSM), rectified by ``geo
 (``geoortho.synthetic.intersect_rays``), the point is projected into the right image, and pixels the right camera
 does not see (occluded: its own ray meets the surface elsewhere) are left out. Both matchers get the same rectified
 8-bit images and disparity range (from the tie points), and each result is also refined by ``refine_lk``.
-Printed per pair size and method: time (median of ``--repeat`` runs; numba compiled beforehand), completeness (share
+Printed per pair size and method: wall and CPU time (medians of ``--repeat`` runs; the CPU time is the process's,
+all threads; numba compiled beforehand), completeness (share
 of evaluable pixels with a disparity), median |error|, share of errors over 1 px, and the DSM from it against the true
 DSM on open ground (cells more than 2 m from a building), the mean distance of its building edges from the true ones;
 geoortho's time per step (cost, aggregation, winners and checks), each geoortho variant's time as a multiple of SGBM's
@@ -83,12 +84,17 @@ def _edge_error(g, terrain):
     return float(np.mean(dist[est_edge]))
 
 
-def _timed(fn, repeat):
-    times, out = [], None
+def _timed(fn, repeat, cpu=None):
+    """The result and the median wall time of ``repeat`` runs (``cpu``: a list that gets the median CPU time of the
+    process, all threads)."""
+    times, cpus, out = [], [], None
     for _ in range(repeat):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    if cpu is not None:
+        cpu.append(statistics.median(cpus))
     return out, statistics.median(times)
 
 
@@ -160,28 +166,33 @@ def _run_size(width, height, args):
     for label, make, ph in _methods(L, R, vl, vr, (dmin, dmax), args.threads):
         fn = make(ph)
         fn()  # numba compiles (or loads its cache) once
-        d, t = _timed(fn, args.repeat)
+        cpu = []
+        d, t = _timed(fn, args.repeat, cpu)
         if ph is not None:
             phases.append((label, dict(ph)))
-        variants = [(label, d, t)]
+        variants = [(label, d, t, cpu[0])]
         if label.startswith("geoortho census+SGM (") or label.startswith("cv2"):
-            dl, tl = _timed(lambda: refine_lk(L, R, d), args.repeat)
-            variants.append((label + " + refine_lk", dl, t + tl))
-        for name, dm, tt in variants:
+            dl, tl = _timed(lambda: refine_lk(L, R, d), args.repeat, cpu)
+            variants.append((label + " + refine_lk", dl, t + tl, cpu[0] + cpu[1]))
+        for name, dm, tt, tc in variants:
             e = np.abs(dm - truth)[evaluable]
             has = np.isfinite(e)
             med, p90, comp, edge = _dsm_error(rect, models, dm, scene.terrain)
-            rows.append((name, tt, has.mean(), np.median(e[has]), (e[has] > 1).mean(), med, p90, comp, edge))
-    print(f"{'method':40s} {'time s':>8s} {'complete':>9s} {'med|err|':>9s} {'>1px':>7s} {'DSM med|dh|':>12s} "
-          f"{'p90':>6s} {'cells':>6s} {'edges m':>8s}")
+            rows.append((name, tt, has.mean(), np.median(e[has]), (e[has] > 1).mean(), med, p90, comp, edge, tc))
+    print(f"{'method':40s} {'time s':>7s} {'cpu s':>7s} {'complete':>9s} {'med|err|':>9s} {'>1px':>7s} "
+          f"{'DSM med|dh|':>12s} {'p90':>6s} {'cells':>6s} {'edges m':>8s}")
     for r in rows:
-        print(f"{r[0]:40s} {r[1]:8.3f} {r[2]:9.3f} {r[3]:9.3f} {r[4]:7.3f} {r[5]:10.3f} m {r[6]:6.3f} {r[7]:6.3f} "
-              f"{r[8]:8.3f}")
+        print(f"{r[0]:40s} {r[1]:7.3f} {r[9]:7.3f} {r[2]:9.3f} {r[3]:9.3f} {r[4]:7.3f} {r[5]:10.3f} m {r[6]:6.3f} "
+              f"{r[7]:6.3f} {r[8]:8.3f}")
     for label, ph in phases:  # the last repeat's
         print(f"  phases of {label}: " + ", ".join(f"{k} {v:.3f} s" for k, v in ph.items()))
     t_sgbm = next(r[1] for r in rows if r[0].startswith("cv2") and "refine" not in r[0])
+    c_sgbm = next(r[9] for r in rows if r[0].startswith("cv2") and "refine" not in r[0])
     ratios = {r[0]: r[1] / t_sgbm for r in rows if r[0].startswith("geoortho") and "refine" not in r[0]}
     print(f"time / SGBM's at {width} x {height}: " + "; ".join(f"{k} {v:.2f}" for k, v in ratios.items()))
+    print(f"CPU time / SGBM's (all threads; robust on a loaded machine): "
+          + "; ".join(f"{r[0]} {r[9] / c_sgbm:.2f}" for r in rows if r[0].startswith("geoortho")
+                      and "refine" not in r[0]))
     print(f"GSD {scene.config.gsd_m} m (half: {scene.config.gsd_m / 2} m)")
     t = time.perf_counter()
     d = _methods(L, R, vl, vr, (dmin, dmax), args.threads)[0][1](None)()

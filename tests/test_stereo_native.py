@@ -11,7 +11,7 @@ import importlib
 
 from geoortho.errors import ConfigError
 from geoortho.stereo import sgm_native as nat
-from geoortho.stereo.ncc import ncc_cost
+from geoortho.stereo.ncc import ncc_cost, ncc_cost_native
 from geoortho.stereo.sgm import sgm
 
 S = importlib.import_module("geoortho.stereo.sgm")  # the module (geoortho.stereo.sgm is also the function)
@@ -130,10 +130,13 @@ def test_ncc_cost_is_a_brute_force_ncc():
     left[5:12, 5:12] = 100.0  # a flat window: correlation 0
     okl, okr = S._window_ok(vl, 3), S._window_ok(vr, 3)
     for dmin, nd in ((-3, 12), (30, 15)):
-        got = ncc_cost(left, right, okl, okr, dmin, nd)
         want = _ncc_brute(left, right, okl, okr, dmin, nd)
-        assert np.abs(got.astype(int) - want).max() <= 1  # a rounding at .5 may go either way
-        assert (got == want).mean() > 0.99
+        got = [ncc_cost(left, right, okl, okr, dmin, nd)]
+        if nat.BUILT:
+            got.append(ncc_cost_native(left, right, okl, okr, dmin, nd, n=2)[:, :, :nd])
+        for g in got:
+            assert np.abs(g.astype(int) - want).max() <= 1  # a rounding at .5 may go either way
+            assert (g == want).mean() > 0.99
 
 
 @pytest.mark.parametrize("kernel", ["reference", pytest.param("native", marks=native)])

@@ -173,6 +173,105 @@ static PyObject *cost(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------------------------------------- NCC cost */
+
+typedef struct {
+    const double *L, *R, *mL, *mR, *sL, *sR; /* images (zero-mean), window means and standard deviations */
+    const uint8_t *okl, *okr;
+    Py_ssize_t rows, cols, dmin, nd, ndv, half;
+    int cmax;
+} Ncc;
+
+/* Disparity k's costs: the window sums of L(x) R(x - d) kept per column as the window moves down the rows. */
+HOT static void ncc_disparity(const Ncc *m, Py_ssize_t k, double *colsum, uint8_t *out)
+{
+    Py_ssize_t rows = m->rows, cols = m->cols, h = m->half, d = m->dmin + k, w = 2 * h + 1;
+    Py_ssize_t x0 = d > 0 ? d : 0, x1 = cols + d < cols ? cols + d : cols; /* x - d inside */
+    double inv = 1.0 / (double)(w * w), half_cmax = 0.5 * m->cmax;
+    for (Py_ssize_t x = 0; x < cols; x++)
+        colsum[x] = 0.0;
+    if (x1 <= x0) {
+        for (Py_ssize_t p = 0; p < rows * cols; p++)
+            out[p * m->ndv + k] = (uint8_t)m->cmax;
+        return;
+    }
+    for (Py_ssize_t y = 0; y < h && y < rows; y++)
+        for (Py_ssize_t x = x0; x < x1; x++)
+            colsum[x] += m->L[y * cols + x] * m->R[y * cols + x - d];
+    for (Py_ssize_t y = 0; y < rows; y++) {
+        if (y + h < rows) {
+            const double *l = m->L + (y + h) * cols, *r = m->R + (y + h) * cols - d;
+            for (Py_ssize_t x = x0; x < x1; x++)
+                colsum[x] += l[x] * r[x];
+        }
+        if (y - h - 1 >= 0) {
+            const double *l = m->L + (y - h - 1) * cols, *r = m->R + (y - h - 1) * cols - d;
+            for (Py_ssize_t x = x0; x < x1; x++)
+                colsum[x] -= l[x] * r[x];
+        }
+        double run = 0.0;
+        for (Py_ssize_t x = 0; x < h && x < cols; x++)
+            run += colsum[x];
+        for (Py_ssize_t x = 0; x < cols; x++) {
+            Py_ssize_t p = y * cols + x, xr = x - d;
+            if (x + h < cols) /* run: columns x - h .. x + h */
+                run += colsum[x + h];
+            int c = m->cmax;
+            if (m->okl[p] && xr >= 0 && xr < cols && m->okr[p - d]) {
+                double sl = m->sL[p], sr = m->sR[p - d], ncc = 0.0;
+                if (sl > 0.0 && sr > 0.0) {
+                    ncc = (run * inv - m->mL[p] * m->mR[p - d]) / (sl * sr);
+                    ncc = ncc > 1.0 ? 1.0 : (ncc < -1.0 ? -1.0 : ncc);
+                }
+                c = (int)nearbyint(half_cmax * (1.0 - ncc));
+            }
+            out[p * m->ndv + k] = (uint8_t)c;
+            if (x - h >= 0)
+                run -= colsum[x - h];
+        }
+    }
+}
+
+PyDoc_STRVAR(ncc_doc, "ncc(L, R, mL, mR, sL, sR, okl, okr, rows, cols, dmin, nd, ndv, half, cmax, k0, k1, out): "
+             "NCC costs of disparities k0..k1 (float64 images made zero-mean, their window means and standard "
+             "deviations, 0 where flat), into the (rows, cols, ndv) uint8 volume.");
+
+static PyObject *ncc(PyObject *self, PyObject *args)
+{
+    PyObject *o[9];
+    Ncc m;
+    Py_ssize_t k0, k1;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOnnnnnninnO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6], &o[7],
+                          &m.rows, &m.cols, &m.dmin, &m.nd, &m.ndv, &m.half, &m.cmax, &k0, &k1, &o[8]))
+        return NULL;
+    if (m.rows < 1 || m.cols < 1 || m.nd < 1 || m.ndv < m.nd || m.half < 0 || m.cmax < 0 || m.cmax > 255 || k0 < 0
+        || k1 > m.nd || k0 > k1) {
+        PyErr_SetString(PyExc_ValueError, "bad shape");
+        return NULL;
+    }
+    Py_buffer b[9];
+    Py_ssize_t n = m.rows * m.cols;
+    const Py_ssize_t sz[9] = {n * 8, n * 8, n * 8, n * 8, n * 8, n * 8, n, n, n * m.ndv};
+    const int wr[9] = {0, 0, 0, 0, 0, 0, 0, 0, 1};
+    const char *nm[9] = {"L", "R", "mL", "mR", "sL", "sR", "okl", "okr", "out"};
+    if (get_buffers(o, b, sz, wr, nm, 9) < 0)
+        return NULL;
+    m.L = b[0].buf, m.R = b[1].buf, m.mL = b[2].buf, m.mR = b[3].buf, m.sL = b[4].buf, m.sR = b[5].buf;
+    m.okl = b[6].buf, m.okr = b[7].buf;
+    double *colsum = malloc(sizeof(double) * (size_t)m.cols);
+    if (!colsum) {
+        release(b, 9);
+        return PyErr_NoMemory();
+    }
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = k0; k < k1; k++)
+        ncc_disparity(&m, k, colsum, b[8].buf);
+    Py_END_ALLOW_THREADS
+    free(colsum);
+    release(b, 9);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------------------------------ aggregation */
 
 /* Path costs are int16, ``ndv`` lanes per pixel (nd rounded up to LANES). The lanes past nd carry a BIG bias
@@ -520,23 +619,33 @@ static inline void left_winner(const Sel *s, Py_ssize_t p, float *disp, float *c
     conf[p] = u < 1.0f ? u : 1.0f;
 }
 
-HOT static void select_rows(const Sel *s, Py_ssize_t y0, Py_ssize_t y1, float *right, float *disp, float *conf)
+HOT static void select_rows(const Sel *s, Py_ssize_t y0, Py_ssize_t y1, float *right, uint16_t *rb, int16_t *rk,
+                            float *disp, float *conf)
 {
     Py_ssize_t cols = s->cols, nd = s->nd, ndv = s->ndv, dmin = s->dmin;
     for (Py_ssize_t y = y0; y < y1; y++) {
         const uint16_t *row = s->S + y * cols * ndv;
-        for (Py_ssize_t xr = 0; xr < cols; xr++) { /* the right image's winner, first of equal costs */
-            Py_ssize_t kb = -1;
-            uint16_t bv = 0xFFFF;
-            Py_ssize_t k0 = -xr - dmin > 0 ? -xr - dmin : 0, k1 = cols - xr - dmin < nd ? cols - xr - dmin : nd;
+        /* the right image's winners, first of equal costs: each left pixel's costs offered to the right pixels
+         * x - dmin - k, kept mirrored (q = cols - 1 - xr) so that k runs forwards */
+        for (Py_ssize_t q = 0; q < cols; q++) {
+            rb[q] = 0xFFFF;
+            rk[q] = -1;
+        }
+        for (Py_ssize_t x = 0; x < cols; x++) {
+            Py_ssize_t k0 = x - dmin - (cols - 1) > 0 ? x - dmin - (cols - 1) : 0;
+            Py_ssize_t k1 = x - dmin + 1 < nd ? x - dmin + 1 : nd;
+            const uint16_t *restrict c = row + x * ndv;
+            uint16_t *restrict b = rb + (cols - 1 - x + dmin);
+            int16_t *restrict r = rk + (cols - 1 - x + dmin);
             for (Py_ssize_t k = k0; k < k1; k++) {
-                uint16_t v = row[(xr + dmin + k) * ndv + k];
-                if (v < bv) {
-                    bv = v;
-                    kb = k;
-                }
+                int better = c[k] < b[k];
+                b[k] = better ? c[k] : b[k];
+                r[k] = better ? (int16_t)k : r[k];
             }
-            right[xr] = kb >= 0 ? (float)(dmin + kb) : NAN;
+        }
+        for (Py_ssize_t xr = 0; xr < cols; xr++) {
+            int16_t k = rk[cols - 1 - xr];
+            right[xr] = k >= 0 ? (float)(dmin + k) : NAN;
         }
         for (Py_ssize_t x = 0; x < cols; x++) {
             Py_ssize_t p = y * cols + x;
@@ -565,7 +674,7 @@ static PyObject *select_(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "OOnnnnndpdnnOO", &o[0], &o[1], &rows, &s.cols, &s.nd, &s.ndv, &s.dmin, &u,
                           &s.equiangular, &lr, &y0, &y1, &o[2], &o[3]))
         return NULL;
-    if (rows < 1 || s.cols < 1 || s.nd < 3 || s.ndv < s.nd || y0 < 0 || y1 > rows || y0 > y1) {
+    if (rows < 1 || s.cols < 1 || s.nd < 3 || s.nd > 32767 || s.ndv < s.nd || y0 < 0 || y1 > rows || y0 > y1) {
         PyErr_SetString(PyExc_ValueError, "bad shape");
         return NULL;
     }
@@ -580,13 +689,15 @@ static PyObject *select_(PyObject *self, PyObject *args)
     s.okl = b[1].buf;
     s.uniqueness = (float)u;
     s.lr_max = (float)lr;
-    float *right = malloc(sizeof(float) * (size_t)s.cols);
+    float *right = malloc((sizeof(float) + sizeof(uint16_t) + sizeof(int16_t)) * (size_t)s.cols);
     if (!right) {
         release(b, 4);
         return PyErr_NoMemory();
     }
+    uint16_t *rb = (uint16_t *)(right + s.cols);
+    int16_t *rk = (int16_t *)(rb + s.cols);
     Py_BEGIN_ALLOW_THREADS
-    select_rows(&s, y0, y1, right, b[2].buf, b[3].buf);
+    select_rows(&s, y0, y1, right, rb, rk, b[2].buf, b[3].buf);
     Py_END_ALLOW_THREADS
     free(right);
     release(b, 4);
@@ -622,6 +733,7 @@ static PyMethodDef methods[] = {
     {"aggregate", aggregate, METH_VARARGS, aggregate_doc},
     {"census", census, METH_VARARGS, census_doc},
     {"cost", cost, METH_VARARGS, cost_doc},
+    {"ncc", ncc, METH_VARARGS, ncc_doc},
     {"select", select_, METH_VARARGS, select_doc},
     {NULL, NULL, 0, NULL},
 };

@@ -6,8 +6,9 @@ window with the right one's at ``x - d``: invariant to a gain and an offset betw
 weighting the pixels by their contrast instead of only their order. A window with (almost) no variance has
 ``ncc = 0``; a pixel whose window (left, or right at ``x - d``) touches an invalid pixel has the maximum cost.
 
-Box sums (OpenCV, float64) per disparity: the left and right windows' means and variances once, the product's sum
-per disparity.
+Box sums (float64): the left and right windows' means and variances once (OpenCV), the product's window sum per
+disparity: with numpy and OpenCV here (:func:`ncc_cost`, the reference), or in C (:func:`ncc_cost_native`, running
+sums, the disparities shared among threads).
 """
 
 from __future__ import annotations
@@ -30,11 +31,8 @@ def _shift(a, d):
     return out
 
 
-def ncc_cost(left, right, okl, okr, dmin, nd, *, half=3, cmax=48):
-    """The (rows, cols, nd) uint8 NCC cost volume of disparities ``dmin .. dmin + nd - 1`` (see the module).
-
-    ``okl``, ``okr``: where the images' whole ``2 half + 1`` windows are valid (the valid masks eroded).
-    """
+def _moments(left, right, okl, okr, half):
+    """The images made zero-mean (float64), their window means and variances."""
     import cv2
 
     k = (2 * half + 1, 2 * half + 1)
@@ -49,6 +47,32 @@ def ncc_cost(left, right, okl, okr, dmin, nd, *, half=3, cmax=48):
     mL, mR = box(L), box(R)
     vL = np.maximum(box(L * L) - mL * mL, 0.0)
     vR = np.maximum(box(R * R) - mR * mR, 0.0)
+    return L, R, mL, mR, vL, vR, box
+
+
+def ncc_cost_native(left, right, okl, okr, dmin, nd, *, half=3, cmax=48, pool=None, n=1):
+    """:func:`ncc_cost` in C (``geoortho.stereo._sgm``: running window sums per disparity), as the native matcher's
+    (rows, cols, lanes(nd)) volume (the lanes past ``nd``: 0)."""
+    from . import sgm_native as nat
+
+    L, R, mL, mR, vL, vR, _ = _moments(left, right, okl, okr, half)
+    sL = np.where(vL < VAR_EPS, 0.0, np.sqrt(vL))
+    sR = np.where(vR < VAR_EPS, 0.0, np.sqrt(vR))
+    rows, cols = L.shape
+    out = np.zeros((rows, cols, nat.lanes(nd)), np.uint8)
+    ok8 = [np.ascontiguousarray(m, bool).view(np.uint8) for m in (okl, okr)]
+    args = [np.ascontiguousarray(a) for a in (L, R, mL, mR, sL, sR)] + ok8
+    nat._run(pool, lambda k0, k1: nat._sgm.ncc(*args, rows, cols, int(dmin), int(nd), out.shape[2], int(half),
+                                               int(cmax), k0, k1, out), nat._bands(nd, n))
+    return out
+
+
+def ncc_cost(left, right, okl, okr, dmin, nd, *, half=3, cmax=48):
+    """The (rows, cols, nd) uint8 NCC cost volume of disparities ``dmin .. dmin + nd - 1`` (see the module).
+
+    ``okl``, ``okr``: where the images' whole ``2 half + 1`` windows are valid (the valid masks eroded).
+    """
+    L, R, mL, mR, vL, vR, box = _moments(left, right, okl, okr, half)
     rows, cols = L.shape
     out = np.empty((rows, cols, nd), np.uint8)
     for i in range(nd):

@@ -355,9 +355,9 @@ def _sgm_native(a, b, okl, okr, dmin, nd, p1, p2, uniqueness, lr_max_px, paths, 
 
     with ThreadPoolExecutor(n) if n > 1 else nullcontext() as pool:
         if cost == "ncc":
-            from .ncc import ncc_cost
+            from .ncc import ncc_cost_native
 
-            cv = nat.padded(ncc_cost(a, b, okl, okr, dmin, nd, half=CENSUS_HALF, cmax=CENSUS_MAX))
+            cv = ncc_cost_native(a, b, okl, okr, dmin, nd, half=CENSUS_HALF, cmax=CENSUS_MAX, pool=pool, n=n)
         else:
             cl, cr = nat.census(a, okl, pool, n), nat.census(b, okr, pool, n)
             cv = nat.census_cost(cl, okl, cr, okr, dmin, nd, CENSUS_MAX, pool, n)

@@ -103,7 +103,8 @@ def aggregate(cost, img, nd, paths, p1, p2, pool=None, plain=False):
     outs = (total, other)
     list(pool.map(lambda i: _sgm.aggregate(cost, img, rows, cols, nd, ndv, float(p1), float(p2), scans[i][0],
                                            scans[i][1], False, outs[i], plain), range(2)))
-    _sgm.add(total, other, total.size)
+    ft, fo = total.reshape(-1), other.reshape(-1)
+    _run(pool, lambda a, b: _sgm.add(ft[a:b], fo[a:b], b - a), _bands(ft.size, 2))
     return total
 
 
