@@ -285,7 +285,13 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
         va, vb = (None, None) if valids is None else (valids[c.i], valids[c.j])
         try:
             if satellite:
-                out, s = satellite_dsm(*args, grid=grid, valid1=va, valid2=vb)
+                tiles = None
+                if options.get("dem") is not None:  # each tile's heights from the DEM (ranges.py)
+                    from .ranges import dem_epipolar_tiles
+
+                    tiles = dem_epipolar_tiles(*args, options["dem"], valid1=va, valid2=vb,
+                                               margin_m=options["dem_margin_m"])
+                out, s = satellite_dsm(*args, grid=grid, valid1=va, valid2=vb, tiles=tiles)
             else:
                 out, s = pair_points(*args, valid1=va, valid2=vb, **options)
         except (RectificationError, EpipolarError) as e:
@@ -359,8 +365,8 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
         The DSM grid: ``grid``, else ``resolution_m`` (default: twice the first image's GSD for frame images, its
         GSD for satellite ones) in ``crs`` (default: the points' UTM zone).
     dem, dem_margin_m :
-        Disparity ranges predicted from a DEM (frame pairs; :mod:`~geoortho.stereo.ranges`); also the scene height
-        for choosing the pairs.
+        Disparity ranges predicted from a DEM (:mod:`~geoortho.stereo.ranges`; satellite pairs: each epipolar
+        tile's height range); also the scene height for choosing the pairs.
     height_m : float, optional
         The scene height for choosing the pairs (default: :func:`scene_height`).
     fusion : {'points', 'dsms'}, optional
