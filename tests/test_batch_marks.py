@@ -92,3 +92,13 @@ def test_a_blundered_mark_is_flagged_and_both_figures_given(scene, tmp_path):
     assert wf["assessment"]["rmse_h"] < 3 * gsd < r["assessment"]["rmse_h"]
     assert Path(wf["json"]).name == "acc-without-flagged.json" and Path(wf["html"]).exists()
     assert {o["status"] for o in r["observations"][pid]} == {"consistent", "outlier"}
+    # the job report's summary rows: both figures, both ASPRS statements, the flagged mark named
+    from geoortho.batch.report import _accuracy_rows
+
+    rows = _accuracy_rows(r)
+    flagged_row = next(v for k, v in rows.items() if k.startswith("marks flagged (tolerance"))
+    assert f"{pid} in {image} (outlier" in flagged_row
+    assert float(rows["RMSE_H (m), every mark"]) == pytest.approx(r["assessment"]["rmse_h"], abs=1e-3)
+    assert rows["RMSE_H (m), flagged marks left out"].endswith(f"over {len(c)} points")
+    for k in ("ASPRS statement, every mark", "ASPRS statement, flagged marks left out"):
+        assert "tested as required by ASPRS Positional Accuracy Standards" in rows[k], rows[k]

@@ -118,7 +118,13 @@ def _how_measured(acc: dict) -> str:
 
 
 def _statement(acc: dict) -> str:
-    return (acc.get("edition2") or {}).get("statement") or (acc.get("edition2") or {}).get("horizontal", "") or "-"
+    """The assessment's Edition 2 statements (the ASPRS wording), one paragraph."""
+    e = acc.get("edition2") or {}
+    return " ".join(e.get("statements") or ()) or e.get("statement") or e.get("horizontal") or "-"
+
+
+def _m(v) -> str:
+    return f"{v:.3f}" if isinstance(v, (int, float)) else "-"
 
 
 def _accuracy_rows(res: dict) -> dict:
@@ -126,7 +132,7 @@ def _accuracy_rows(res: dict) -> dict:
     marks (which are named)."""
     acc = res.get("assessment") or {}
     rows = {"check points": res.get("why") or acc.get("n", "-"), "check points measured": _how_measured(res),
-            "RMSE_H (m)" + (", every mark" if res.get("mark_test") else ""): acc.get("rmse_h", "-"),
+            "RMSE_H (m)" + (", every mark" if res.get("mark_test") else ""): _m(acc.get("rmse_h")),
             "ASPRS statement" + (", every mark" if res.get("mark_test") else ""): _statement(acc)}
     test = res.get("mark_test")
     if test:
@@ -136,7 +142,7 @@ def _accuracy_rows(res: dict) -> dict:
             f"{m['point']} in {m['image']} ({m['status']}, {m['from_median_m']} m from its point's median)"
             for m in test["flagged"]) or "none"
         left = f" ({', '.join(wf['left_out'])} left out: no unflagged mark)" if wf.get("left_out") else ""
-        rows["RMSE_H (m), flagged marks left out"] = f"{a.get('rmse_h', '-')} over {wf.get('n', 0)} points{left}"
+        rows["RMSE_H (m), flagged marks left out"] = f"{_m(a.get('rmse_h'))} over {wf.get('n', 0)} points{left}"
         rows["ASPRS statement, flagged marks left out"] = _statement(a)
     return rows
 
