@@ -92,7 +92,7 @@ def documented_commands(page: Path, picture: str) -> list[str]:
 
 
 def command_env() -> dict:
-    return dict(os.environ, GEOORTHO_TEST_DATA=str(data_dir()), PYTHONWARNINGS="ignore",
+    return dict(os.environ, GEOORTHO_TEST_DATA=str(data_dir()), GEOORTHO_SOURCE=str(ROOT), PYTHONWARNINGS="ignore",
                 PATH=f"{ROOT / '.venv' / 'bin'}{os.pathsep}{Path(sys.executable).parent}{os.pathsep}"
                      f"{os.environ.get('PATH', '')}")
 
@@ -128,6 +128,8 @@ def _registry() -> list[Picture]:
                 note="tie points and adjustment of 4 Toledo images, orthos before/after"),
         Picture("batch-toledo.jpg", "batch.md", batch.toledo, data=("toledo-dji/images",), slow=True,
                 note="geoortho batch of the 47 Toledo images (about 10 minutes)"),
+        Picture("batch-toledo-gcp.jpg", "batch.md", batch.toledo_gcp,
+                data=("toledo-dji/images", "toledo-dji/source_gcp"), slow=True, note="examples/toledo/job.yaml: the 47 Toledo images with the gcp_list (about 25 minutes)"),
         Picture("demo-mosaic.jpg", "demo.md", demo.mosaic, slow=True, note="geoortho demo (about a minute)"),
         Picture("accuracy-report.png", "accuracy.md", accuracy.report, tools=("chromium",),
                 note="accuracy.assess + write_report, screenshot by headless Chromium"),

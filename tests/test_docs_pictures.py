@@ -3,9 +3,9 @@ after each ``<!-- picture: NAME -->`` marker, as written) into a scratch folder,
 the committed picture's size and nearly its content (mean absolute difference at 96 columns). Plus: a mosaic whose
 inputs share one footprint says that one input supplies every pixel, which, and why.
 
-The pictures marked slow in make_pictures run ``-m slow``; the two that take minutes of a whole Toledo block
-(mosaic-toledo.png, batch-toledo.jpg) only with GEOORTHO_HEAVY_PICTURES=1 (``python docs/make_pictures.py --only
-NAME --outdir DIR --check`` is the same check).
+The pictures marked slow in make_pictures run ``-m slow``; the three that take minutes of a whole Toledo block
+(mosaic-toledo.png, batch-toledo.jpg, batch-toledo-gcp.jpg) only with GEOORTHO_HEAVY_PICTURES=1
+(``python docs/make_pictures.py --only NAME --outdir DIR --check`` is the same check).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def make_pictures():
 
 
 MP = make_pictures()
-HEAVY = {"mosaic-toledo.png", "batch-toledo.jpg"}
+HEAVY = {"mosaic-toledo.png", "batch-toledo.jpg", "batch-toledo-gcp.jpg"}
 DRAWN = [n for n, p in MP.PICTURES.items() if p.make is not None]
 QUICK = [n for n in DRAWN if not MP.PICTURES[n].slow]
 SLOW = [n for n in DRAWN if MP.PICTURES[n].slow]
@@ -85,6 +85,8 @@ def test_the_markers_give_the_commands_the_pictures_come_from():
     footprints = MP.documented_commands(DOCS / "frame.md", "toledo-footprints.png")
     assert footprints[-1].startswith("geoortho frame-footprints")
     assert "geoortho batch job.yaml" in MP.documented_block(DOCS / "batch.md", "batch-toledo.jpg")
+    toledo_gcp = MP.documented_block(DOCS / "batch.md", "batch-toledo-gcp.jpg")
+    assert "examples/toledo/job.yaml" in toledo_gcp and "geoortho batch toledo-job.yaml" in toledo_gcp
     assert MP.documented_commands(DOCS / "demo.md", "demo-mosaic.jpg")[0].startswith("geoortho demo demo-out")
 
 
