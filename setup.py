@@ -4,7 +4,7 @@
 headers). It is optional: without a C compiler the install goes on and the engine uses its numpy path
 (``geoortho.ortho.native.AVAILABLE`` tells which one runs). ``geoortho.ortho._visibility`` is the occlusion march
 (the same arithmetic as the numba kernels, which are the fallback: ``geoortho.ortho.visibility_native.AVAILABLE``).
-``geoortho.stereo._sgm`` is the dense matcher's census, cost and aggregation loops (the numba kernels of
+``geoortho.stereo._sgm`` and ``_sgm_costs`` are the dense matcher's aggregation and cost loops (the numba kernels of
 ``geoortho.stereo.sgm`` are the reference and the fallback: ``geoortho.stereo.sgm_native.AVAILABLE``).
 """
 
@@ -15,4 +15,6 @@ setup(ext_modules=[Extension("geoortho.ortho._native", ["geoortho/ortho/_native.
                    Extension("geoortho.ortho._visibility", ["geoortho/ortho/_visibility.c"], optional=True,
                              extra_compile_args=["-O3", "-fno-math-errno"]),
                    Extension("geoortho.stereo._sgm", ["geoortho/stereo/_sgm.c"], optional=True,
-                             extra_compile_args=["-O3", "-fno-math-errno"])])
+                             depends=["geoortho/stereo/_sgm_common.h"], extra_compile_args=["-O3", "-fno-math-errno"]),
+                   Extension("geoortho.stereo._sgm_costs", ["geoortho/stereo/_sgm_costs.c"], optional=True,
+                             depends=["geoortho/stereo/_sgm_common.h"], extra_compile_args=["-O3", "-fno-math-errno"])])

@@ -51,7 +51,7 @@ def _moments(left, right, okl, okr, half):
 
 
 def ncc_cost_native(left, right, okl, okr, dmin, nd, *, half=3, cmax=48, pool=None, n=1):
-    """:func:`ncc_cost` in C (``geoortho.stereo._sgm``: running window sums per disparity), as the native matcher's
+    """:func:`ncc_cost` in C (``geoortho.stereo._sgm_costs``: running window sums per disparity), as the native matcher's
     (rows, cols, lanes(nd)) volume (the lanes past ``nd``: 0)."""
     from . import sgm_native as nat
 
@@ -62,7 +62,7 @@ def ncc_cost_native(left, right, okl, okr, dmin, nd, *, half=3, cmax=48, pool=No
     out = np.zeros((rows, cols, nat.lanes(nd)), np.uint8)
     ok8 = [np.ascontiguousarray(m, bool).view(np.uint8) for m in (okl, okr)]
     args = [np.ascontiguousarray(a) for a in (L, R, mL, mR, sL, sR)] + ok8
-    nat._run(pool, lambda k0, k1: nat._sgm.ncc(*args, rows, cols, int(dmin), int(nd), out.shape[2], int(half),
+    nat._run(pool, lambda k0, k1: nat._sgm_costs.ncc(*args, rows, cols, int(dmin), int(nd), out.shape[2], int(half),
                                                int(cmax), k0, k1, out), nat._bands(nd, n))
     return out
 

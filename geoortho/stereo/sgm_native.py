@@ -1,4 +1,5 @@
-"""The dense matcher's loops in C (``_sgm.c``): census, census cost volume, semi-global aggregation, winners.
+"""The dense matcher's loops in C: census, census and NCC cost volumes (``_sgm_costs.c``), semi-global aggregation
+and winners (``_sgm.c``).
 
 :func:`geoortho.stereo.sgm.sgm` runs these when the extension is built (``pip install`` compiles it where a C
 compiler exists) and ``GEOORTHO_NATIVE=0`` is not set, else the numba kernels of :mod:`geoortho.stereo.sgm` (the
@@ -21,9 +22,9 @@ import os
 import numpy as np
 
 try:
-    from . import _sgm
+    from . import _sgm, _sgm_costs
 except ImportError:  # pragma: no cover - built without a C compiler
-    _sgm = None
+    _sgm = _sgm_costs = None
 
 BUILT = _sgm is not None
 AVAILABLE = BUILT and os.environ.get("GEOORTHO_NATIVE", "1") != "0"
@@ -56,7 +57,7 @@ def census(img, ok, pool=None, n=1):
     okv = np.ascontiguousarray(ok, bool).view(np.uint8)
     rows, cols = img.shape
     out = np.empty((rows, cols), np.uint64)
-    _run(pool, lambda a, b: _sgm.census(img, okv, rows, cols, a, b, out), _bands(rows, n))
+    _run(pool, lambda a, b: _sgm_costs.census(img, okv, rows, cols, a, b, out), _bands(rows, n))
     return out
 
 
@@ -72,7 +73,7 @@ def census_cost(cl, okl, cr, okr, dmin, nd, cmax, pool=None, n=1):
     okl8 = np.ascontiguousarray(okl, bool).view(np.uint8)
     okr8 = np.ascontiguousarray(okr, bool).view(np.uint8)
     out = np.empty((rows, cols, lanes(nd)), np.uint8)
-    _run(pool, lambda a, b: _sgm.cost(cl, okl8, cr, okr8, rows, cols, int(dmin), int(nd), out.shape[2], int(cmax),
+    _run(pool, lambda a, b: _sgm_costs.cost(cl, okl8, cr, okr8, rows, cols, int(dmin), int(nd), out.shape[2], int(cmax),
                                       a, b, out), _bands(rows, n))
     return out
 
