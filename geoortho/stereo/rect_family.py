@@ -17,8 +17,12 @@ of :mod:`~.measures` (the midlines' angle, the diagonals' ratio, the area, and t
 image's) divided by the best any starting pair reaches on it, the largest of those ratios minimized (an epigraph
 problem, SLSQP). A result at most 1 is no worse than any starting pair on any measure. It starts from several
 independent pairs: Loop and Zhang's (:func:`~.uncalibrated.loop_zhang`) and Hartley's (:func:`hartley`, computed
-here from ``F`` and the points, not OpenCV's). A pair from the search is kept only if it is not worse than the
-start's objective; the frame (offsets, size) is then fitted without changing the shape.
+here from ``F`` and the points, not OpenCV's). Constraints: the tie points' RMS row difference no larger than the
+best start's, and the projective denominator ``g y + 1`` positive over both images. A pair from the search is kept
+only if it is not worse than its start's objective. When no pair reaches 1 (no pair is as good as every start on
+every measure), the search is run again towards each start's own measures and the result, no worse than that start
+on any measure, with the least objective is taken. The frame (offsets, size) is then fitted without changing the
+shape.
 
 Pixels are GDAL's; ``[x2, y2, 1] F [x1, y1, 1]^T = 0``.
 """
