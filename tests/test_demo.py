@@ -21,7 +21,8 @@ def run(*args, timeout=300):
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
-    p = run("demo", str(out), "--images", "2", "--size", "160", "120")
+    # the DSM step needs a block (2 small along-strip images give 0.23 m: above its mark); CI's default demo runs it
+    p = run("demo", str(out), "--images", "2", "--size", "160", "120", "--no-stereo")
     return out, p
 
 
@@ -29,7 +30,7 @@ def demo(tmp_path_factory):
 def test_demo_runs_end_to_end(demo):
     out, p = demo
     assert p.returncode == 0, p.stderr
-    assert "[1/6]" in p.stderr and "[6/6]" in p.stderr, "progress is shown"
+    assert "[1/7]" in p.stderr and "[6/7]" in p.stderr and "[7/7]" in p.stderr, "progress is shown"
     assert "px RMS" in p.stdout and "accuracy" in p.stdout
     for f in ("scene/dsm.tif", "scene/truth_ortho.tif", "scene/images/IMG_000.tif", "scene/images/IMG_000.camera.json",
               "orthos/IMG_000.tif", "orthos/IMG_001.tif", "mosaic.tif", "accuracy.html", "accuracy.json",
@@ -50,6 +51,7 @@ def test_demo_runs_end_to_end(demo):
     assert t["seen_by_no_image"]["index_code"] == 254 and (out / "true_orthos/IMG_000.quality.tif").is_file()
     assert d["batch"]["rms_px"] <= 0.2 and d["batch"]["tasks"] >= 2 + 1 + 1 + 1  # 2 orthos, seams, tiles, assembly
     assert d["accuracy"]["n"] >= 3 and d["accuracy"]["rmse_h_m"] < 0.2 * 0.2
+    assert "[7/7] DSM from the images skipped" in p.stderr and not d["stereo"]
     assert "<html" in (out / "accuracy.html").read_text().lower()
     assert not list(out.rglob(".*geoortho-tmp*"))  # geoortho.atomic temporaries
 

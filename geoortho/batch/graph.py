@@ -1,5 +1,6 @@
-"""The batch job as a graph of tasks: plan -> adjust (optional) -> ortho per image -> seams -> mosaic (tile blocks,
-then their assembly) -> accuracy -> report.
+"""The batch job as a graph of tasks: plan -> adjust (optional) -> DSM (optional: stereo pairs, their fusion; see
+:mod:`geoortho.batch.stereo`) -> ortho per image -> seams -> mosaic (tile blocks, then their assembly) -> accuracy ->
+report.
 
 Each :class:`Task` names a function of :mod:`geoortho.batch.tasks`, its keyword arguments (paths and small values),
 the tasks it waits for, and its key (:func:`geoortho.batch.journal.task_key`). The plan is made in the client
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 from .journal import task_key
 
 #: The stages in order (``--rerun-from STAGE`` reruns that stage and every later one).
-STAGES = ("plan", "adjust", "ortho", "seams", "mosaic", "accuracy", "report")
+STAGES = ("plan", "adjust", "dsm", "ortho", "seams", "mosaic", "accuracy", "report")
 
 
 @dataclass(frozen=True)
@@ -64,19 +65,26 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
                               inputs=[*job.images, *terrain_files, s["control"]["gcp"], s["control"]["checkpoints"],
                                       *[i.model for i in plan.images]], version=version)
         tasks.append(Task(adjust_key, "adjust", "block", "adjust", kw, threads=cores))
+    dsm = None
+    if s["dsm"]["enabled"]:
+        from .stereo import dsm_tasks
+
+        dsm = dsm_tasks(tasks, job, plan, out, adjust_key, version=version, cores=cores)
+    ortho_terrain = dsm.terrain if dsm and dsm.for_ortho else terrain
     ortho_keys, seen = [], set()
     for im in plan.images:
         name = _ortho_name(im.image, seen)
         kw = dict(image=im.image, model=im.model, out=os.path.join(out["orthos"], f"{name}.tif"),
-                  sensor=s["sensor"], terrain=terrain, crs=plan.crs, res=plan.res, options=s["ortho"])
-        deps = (adjust_key,) if adjust_key else ()
+                  sensor=s["sensor"], terrain=ortho_terrain, crs=plan.crs, res=plan.res, options=s["ortho"])
+        deps = ((adjust_key,) if adjust_key else ()) + ((dsm.key,) if dsm else ())
         key = task_key("ortho", name, options={k: v for k, v in kw.items()}, inputs=[im.image, im.model,
                        *terrain_files], deps=deps, version=version)
         tasks.append(Task(key, "ortho", name, "ortho", kw, deps, threads=s["ortho"]["threads"] or 1))
         ortho_keys.append(key)
     mosaic_key = None
     if s["mosaic"]["enabled"] and ortho_keys:
-        mosaic_key = _mosaic_tasks(tasks, s, plan, out, ortho_keys, version=version, cores=cores)
+        seam_dsm = s["terrain"]["dsm"] or (dsm.terrain_file if dsm and dsm.for_ortho else None)
+        mosaic_key = _mosaic_tasks(tasks, s, plan, out, ortho_keys, version=version, cores=cores, dsm=seam_dsm)
     if s["accuracy"]["enabled"] and (s["control"]["checkpoints"] or s["control"]["hold_out"]) and adjust_key:
         kw = dict(checkpoints=s["control"]["checkpoints"], control_crs=s["control"]["crs"], crs=plan.crs,
                   out_json=os.path.join(out["report"], "accuracy.json"), options=s["accuracy"],
@@ -92,7 +100,8 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
 SEAM_KEYS = ("balance", "seams", "max_seam_pixels", "quality_layers")
 
 
-def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, version: str, cores: int) -> str:
+def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, version: str, cores: int,
+                  dsm=None) -> str:
     """The seams task, the tile-block tasks and the assembly task; returns the assembly's key.
 
     The number of tile blocks is fixed here from the planned mosaic size (each block task takes its share of the
@@ -105,7 +114,7 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
 
     m = s["mosaic"]
     work = os.path.join(os.path.dirname(out["mosaic"]), "work")
-    kw = dict(workdir=work, dsm=s["terrain"]["dsm"], options={k: m[k] for k in SEAM_KEYS})
+    kw = dict(workdir=work, dsm=dsm, options={k: m[k] for k in SEAM_KEYS})  # the stereo DSM: not an input
     seams_key = task_key("seams", "seams", options=kw, inputs=[s["terrain"]["dsm"]], deps=ortho_keys,
                          version=version)
     tasks.append(Task(seams_key, "seams", "seams", "seams", kw, tuple(ortho_keys), threads=cores))

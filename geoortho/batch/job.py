@@ -133,8 +133,10 @@ def _hold_out_errors(control: dict) -> list[str]:
     return []
 
 
-def _semantic_errors(s: dict, images: tuple) -> list[str]:
-    out = []
+def _semantic_errors(s: dict, images: tuple, folder: str = "") -> list[str]:
+    from .stereo import job_errors as dsm_errors
+
+    out = dsm_errors(s, folder, images)
     for keys in _PATH_KEYS:
         v = _get(s, keys)
         for p in (v if isinstance(v, list) else [v]):
@@ -191,7 +193,7 @@ def load_job(path, overrides: dict | None = None) -> Job:
         _set(settings, keys, _resolve(folder, _get(settings, keys)))
     images = _expand_images(folder, settings["images"], errors)
     settings["images"] = list(images)
-    errors += _semantic_errors(settings, images)
+    errors += _semantic_errors(settings, images, folder)
     if errors:
         raise JobError(path, errors)
     return Job(path=path, folder=folder, settings=settings, images=images)

@@ -77,6 +77,28 @@ SCHEMA: dict = {
             "max_pairs_per_image": _key({"type": ["integer", "null"], "minimum": 1}, None,
                                         "Cap on matched pairs per image (default: the tie-point stage's)."),
         }),
+        "dsm": _obj("A DSM from the job's own images (stereo pairs), after the adjustment; the orthos' terrain.", {
+            "enabled": _key({"type": "boolean"}, False,
+                            "Make the DSM (one task per pair, then their fusion) before the orthos."),
+            "pairs": _key({"oneOf": [{"const": "auto"},
+                                     {"type": "array", "minItems": 1,
+                                      "items": {"type": "array", "items": {"type": "string"}, "minItems": 2,
+                                                "maxItems": 2}}]}, "auto",
+                          "auto (chosen from the footprints) or a list of pairs of images (paths or names)."),
+            "max_pairs_per_image": _key({"type": "integer", "minimum": 1}, 2,
+                                        "auto: each image with this many images its footprint overlaps most."),
+            "min_overlap": _key({"type": "number", "minimum": 0, "maximum": 1}, 0.3,
+                                "auto: the least overlap of two footprints (of the smaller one) to pair them."),
+            "res": _key({"type": ["number", "null"], "exclusiveMinimum": 0}, None,
+                        "DSM cell size in the output CRS's units (default: twice the output pixel size)."),
+            "refine": _key({"type": "boolean"}, True, "Sub-pixel refinement of the disparities (refine_lk)."),
+            "disparity_margin_px": _key({"type": "integer", "minimum": 0}, 12,
+                                        "Frame pairs: widening of the tie points' disparity range on each side "
+                                        "(roofs above every tie point are matched within it)."),
+            "ortho_terrain": _key({"type": "boolean"}, True,
+                                  "The orthos (and the seams) use the DSM, holes filled, as their terrain (with "
+                                  "ortho.occlusion: mask, true orthos); false: the DSM is a product only."),
+        }),
         "ortho": _obj("Orthorectification of each image.", {
             "resampling": _key({"enum": ["nearest", "bilinear", "cubic", "lanczos"]}, "bilinear",
                                "Image resampling kernel."),

@@ -188,3 +188,16 @@ def _mosaic_task(name):
 
 TASKS = {"adjust": adjust, "ortho": ortho, "seams": _mosaic_task("seams"), "tiles": _mosaic_task("tiles"),
          "assemble": _mosaic_task("assemble"), "accuracy": accuracy}
+
+
+def _dsm_task(name):
+    def run(**kwargs):
+        from . import stereo
+
+        return stereo.TASKS[name](**kwargs)
+
+    run.__name__ = name
+    return run
+
+
+TASKS.update({name: _dsm_task(name) for name in ("dsm_pair", "dsm_fuse")})

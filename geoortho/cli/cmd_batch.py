@@ -47,7 +47,7 @@ def _job_errors(exc) -> None:
 @click.option("--workers", type=click.IntRange(1), default=None,
               help="LocalCluster worker processes (default: one per core).")
 @click.option("--resume", is_flag=True, help="Finish a job in OUTDIR: only tasks not in its journal run.")
-@click.option("--rerun-from", type=click.Choice(["adjust", "ortho", "seams", "mosaic", "accuracy", "report"]),
+@click.option("--rerun-from", type=click.Choice(["adjust", "dsm", "ortho", "seams", "mosaic", "accuracy", "report"]),
               default=None,
               help="Rerun this stage and every later one (earlier finished tasks are kept).")
 @click.option("--dry-run", is_flag=True, help="Print the plan (stages, tasks, output sizes) as JSON; run nothing.")

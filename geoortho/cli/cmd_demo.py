@@ -22,8 +22,10 @@ from .options import overwrite_option
 @click.option("--report/--no-report", default=True, show_default=True, help="Write the accuracy report.")
 @click.option("--batch/--no-batch", default=True, show_default=True,
               help="Run the same block as one batch job (geoortho batch) on a Dask LocalCluster.")
+@click.option("--stereo/--no-stereo", default=True, show_default=True,
+              help="Make a DSM from the images themselves (stereo pairs) and true orthos on it, against the truth.")
 @overwrite_option
-def command(outdir, seed, n_images, size, buildings, mosaic, report, batch, overwrite):
+def command(outdir, seed, n_images, size, buildings, mosaic, report, batch, stereo, overwrite):
     """Make a synthetic drone block in OUTDIR (default demo-out), orthorectify every image onto the DSM, mosaic
     the orthos, measure every product against the true orthophoto, and write an accuracy report.
 
@@ -36,7 +38,7 @@ def command(outdir, seed, n_images, size, buildings, mosaic, report, batch, over
 
     require_folder(outdir)
     res = run_demo(outdir, seed=seed, n_images=n_images, width=size[0], height=size[1], buildings=buildings,
-                   mosaic=mosaic, report=report, batch=batch, echo=lambda s: click.echo(s, err=True),
+                   mosaic=mosaic, report=report, batch=batch, stereo=stereo, echo=lambda s: click.echo(s, err=True),
                    overwrite=overwrite)
     rms = [o["rms_px"] for o in res.orthos.values()]
     click.echo("")
@@ -50,6 +52,11 @@ def command(outdir, seed, n_images, size, buildings, mosaic, report, batch, over
     if res.batch:
         click.echo(f"  batch       {res.batch['report']}  (mosaic {res.batch['rms_px']:.3f} px RMS, "
                    f"{res.batch['tasks']} tasks)")
+    if res.stereo:
+        d = res.stereo["against_truth"]
+        worst = max(o["rms_px"] for o in res.stereo["orthos"].values())
+        click.echo(f"  stereo DSM  {res.stereo['dsm']}  (median |dh| {d['median_abs_dh_m']:.3f} m on open ground, "
+                   f"completeness {d['completeness']:.1%}; true orthos on it {worst:.3f} px RMS at worst)")
     click.echo(f"  orthos      {res.outdir / 'orthos'}")
     click.echo(f"  scene       {res.outdir / 'scene'}  (truth_ortho.tif, dsm.tif, images/, gcp.csv, check.csv)")
     click.echo(f"  figures     {res.outdir / 'demo.json'}")

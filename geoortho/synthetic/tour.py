@@ -40,6 +40,7 @@ class DemoResult:
     mosaic: dict = field(default_factory=dict)
     accuracy: dict = field(default_factory=dict)
     batch: dict = field(default_factory=dict)
+    stereo: dict = field(default_factory=dict)
     ghosts: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
     problems: list = field(default_factory=list)
@@ -50,7 +51,8 @@ class DemoResult:
 
     def as_dict(self) -> dict:
         return {"outdir": str(self.outdir), "ok": self.ok, "problems": self.problems, "orthos": self.orthos,
-                "mosaic": self.mosaic, "accuracy": self.accuracy, "batch": self.batch, "ghosts": self.ghosts,
+                "mosaic": self.mosaic, "accuracy": self.accuracy, "batch": self.batch, "stereo": self.stereo,
+                "ghosts": self.ghosts,
                 "seconds": {k: round(v, 2) for k, v in self.seconds.items()}}
 
 
@@ -118,7 +120,7 @@ def measure_points(data, valid, grid: GeoGrid, truth, points, *, window_px: int 
 
 def run_demo(outdir, *, seed: int = 0, n_images: int = 6, width: int = 400, height: int = 300,
              buildings: bool = True, supersample: int = 2, mosaic: bool = True, report: bool = True,
-             batch: bool = True, echo=print, overwrite: bool = False) -> DemoResult:
+             batch: bool = True, stereo: bool = True, echo=print, overwrite: bool = False) -> DemoResult:
     """Make a synthetic drone block in ``outdir``, orthorectify, mosaic and assess it. Prints progress with ``echo``.
 
     A folder that is not empty is refused (:class:`~geoortho.errors.OutputError`, before any work) unless
@@ -128,7 +130,8 @@ def run_demo(outdir, *, seed: int = 0, n_images: int = 6, width: int = 400, heig
     and seamlines), with buildings also ``true_orthos/NAME.tif`` and ``NAME.quality.tif`` (``occlusion="mask"``)
     and ``true_mosaic.tif`` (their true-ortho mosaic), ``checkpoints_measured.csv``, ``accuracy.html`` and
     ``accuracy.json``, ``batch/`` (the same block as one batch job: ``job.yaml`` and its outputs, see
-    :mod:`geoortho.batch`), and ``demo.json`` with every figure.
+    :mod:`geoortho.batch`), with ``stereo`` and at least two images ``stereo/`` (a DSM from the images themselves
+    and true orthos on it, :mod:`geoortho.synthetic.stereo_tour`), and ``demo.json`` with every figure.
     """
     t_all = time.perf_counter()
     cpu0 = _cpu_seconds()
@@ -155,16 +158,21 @@ def run_demo(outdir, *, seed: int = 0, n_images: int = 6, width: int = 400, heig
         if true_paths:
             _true_mosaic(scene, paths, true_paths, out, res, echo)
     else:
-        echo("[4/6] mosaic skipped")
+        echo("[4/7] mosaic skipped")
     if report:
         product = mosaic_data if mosaic_data is not None else _read(ortho_paths[0])
         _accuracy(scene, paths, product, cfg, out, res, echo)
     else:
-        echo("[5/6] accuracy report skipped")
+        echo("[5/7] accuracy report skipped")
     if batch:
         _batch(scene, paths, cfg, win, out, res, echo)
     else:
-        echo("[6/6] batch job skipped")
+        echo("[6/7] batch job skipped")
+    if stereo and true_paths and n_images >= 2:
+        _stereo(scene, paths, cfg, win, out, res, echo)
+    else:
+        echo("[7/7] DSM from the images skipped (it needs buildings and two images)" if stereo
+             else "[7/7] DSM from the images skipped")
 
     res.seconds["total"] = time.perf_counter() - t_all
     res.seconds["cpu"] = _cpu_seconds() - cpu0
@@ -177,7 +185,7 @@ def run_demo(outdir, *, seed: int = 0, n_images: int = 6, width: int = 400, heig
 def _make_scene(cfg, out, res, echo):
     """Step 1: the scene, made and written as files."""
     t0 = time.perf_counter()
-    echo(f"[1/6] making a synthetic drone block: {cfg.n_images} images of {cfg.width} x {cfg.height} px, "
+    echo(f"[1/7] making a synthetic drone block: {cfg.n_images} images of {cfg.width} x {cfg.height} px, "
          f"{'with' if cfg.buildings else 'without'} buildings, seed {cfg.seed}")
 
     def prog(stage, done, total):
@@ -195,7 +203,7 @@ def _orthorectify(paths, cfg, out, res, echo):
     import geoortho
 
     t0 = time.perf_counter()
-    echo(f"[2/6] orthorectifying {cfg.n_images} images onto the DSM (bilinear, {cfg.gsd_m:g} m)")
+    echo(f"[2/7] orthorectifying {cfg.n_images} images onto the DSM (bilinear, {cfg.gsd_m:g} m)")
     (out / "orthos").mkdir(exist_ok=True)
     ortho_paths = []
     registry = geoortho.load_plugins()
@@ -296,13 +304,10 @@ def _check_orthos(scene, paths, ortho_paths, cfg, win, res, echo):
     """Step 3: each ortho against the true orthophoto, occlusions excluded."""
     surface = scene.terrain.surface()
     t0 = time.perf_counter()
-    echo(f"[3/6] measuring each ortho against the true orthophoto (correlation in {win} px windows, occlusions "
+    echo(f"[3/7] measuring each ortho against the true orthophoto (correlation in {win} px windows, occlusions "
          "excluded)")
-    truth_models = scene.truth_models
     for name, op in zip(paths["images"], ortho_paths):
-        data, valid, grid = _read(op)
-        hidden = ~visible_from_heights(truth_models[name], scene.seen_h_m[name], surface, grid)
-        m = misregistration(data, valid, truth_on_grid(scene.truth, grid), grid, window_px=win, exclude=hidden)
+        m = _ortho_against_truth(scene, surface, name, op, win)
         res.orthos[name].update(m.as_dict())
         echo(f"      {name}: {m.rms_px:.3f} px RMS, {m.max_px:.3f} px max ({m.rms_px * cfg.gsd_m * 100:.2f} cm RMS) "
              f"over {m.n} windows")
@@ -312,12 +317,31 @@ def _check_orthos(scene, paths, ortho_paths, cfg, win, res, echo):
     res.seconds["assess_orthos"] = time.perf_counter() - t0
 
 
+def _ortho_against_truth(scene, surface, name, path, win, exclude=None):
+    """An ortho's misregistration against the true orthophoto, the ground its image does not see (and ``exclude``)
+    excluded."""
+    data, valid, grid = _read(path)
+    hidden = ~visible_from_heights(scene.truth_models[name], scene.seen_h_m[name], surface, grid)
+    if exclude is not None:
+        hidden |= exclude
+    return misregistration(data, valid, truth_on_grid(scene.truth, grid), grid, window_px=win, exclude=hidden)
+
+
+def _stereo(scene, paths, cfg, win, out, res, echo):
+    """Step 7: a DSM from the images themselves and true orthos on it (:mod:`geoortho.synthetic.stereo_tour`)."""
+    from .stereo_tour import stereo_step
+
+    surface = scene.terrain.surface()
+    stereo_step(scene, paths, cfg, out, res, echo, read=_read, ghost_pixels=ghost_pixels, step="[7/7]",
+                check_ortho=lambda name, p, ex: _ortho_against_truth(scene, surface, name, p, win, ex).as_dict())
+
+
 def _mosaic(scene, paths, ortho_paths, win, out, res, echo):
     """Step 4: the mosaic, measured against the truth away from walls; returns its (data, valid, grid)."""
     from ..mosaic import mosaic as make_mosaic
 
     t0 = time.perf_counter()
-    echo("[4/6] mosaicking the orthos (seamlines, gain balance, multiband blending)")
+    echo("[4/7] mosaicking the orthos (seamlines, gain balance, multiband blending)")
     mp = out / "mosaic.tif"
     mr = make_mosaic([str(p) for p in ortho_paths], mp, dsm=str(paths["dsm"]), overwrite=True)
     mosaic_data = _read(mp)
@@ -345,7 +369,7 @@ def _batch(scene, paths, cfg, win, out, res, echo):
     from ..batch import load_job, run, starter_job
 
     t0 = time.perf_counter()
-    echo("[6/6] the same block as one batch job (orthos on one grid, mosaic, report, STAC) on a Dask LocalCluster")
+    echo("[6/7] the same block as one batch job (orthos on one grid, mosaic, report, STAC) on a Dask LocalCluster")
     folder = out / "batch"
     job_path = folder / "job.yaml"
     write(job_path, starter_job(job_path, list(paths["images"].values()), dem=paths["dsm"],
@@ -366,7 +390,7 @@ def _accuracy(scene, paths, product, cfg, out, res, echo):
     from ..accuracy.pointfiles import write_prj
 
     t0 = time.perf_counter()
-    echo("[5/6] measuring the check points and writing the accuracy report")
+    echo("[5/7] measuring the check points and writing the accuracy report")
     data, valid, grid = product
     ids, mx, my = measure_points(data, valid, grid, scene.truth, scene.checks,
                                  exclude=wall_zone(scene.terrain, grid, 4.0))

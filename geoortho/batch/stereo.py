@@ -1,0 +1,415 @@
+"""The batch job's DSM stage: a DSM from the job's own images, between the adjustment and the orthos.
+
+With ``dsm.enabled`` the graph gains one task per stereo pair and one fusion task (stage ``dsm``):
+
+* **pairs**: listed in the job (``dsm.pairs``: pairs of image paths or names) or chosen from the plan's footprints
+  (:func:`choose_pairs`: each image with the ``dsm.max_pairs_per_image`` images of the best overlap times base,
+  within ``dsm.min_overlap`` .. 0.95 of the smaller footprint);
+* **a pair task** (:func:`pair_dsm`) makes the pair's DSM with the adjusted models when the job adjusts
+  (:func:`geoortho.stereo.pipeline.stereo_dsm` for frame pairs, :func:`geoortho.stereo.satellite.satellite_dsm` for
+  pushbroom and RPC pairs), gridded on the job's CRS at ``dsm.res`` (default twice the output pixel) on the lattice
+  of multiples of the cell size, so every pair's cells coincide; ``OUTDIR/dsm/pairs/A__B.tif``;
+* **the fusion task** (:func:`fuse_dsm`) takes the per-cell median of the pairs' heights, each pair weighted by its
+  base-to-height ratio squared (:func:`fuse`), onto one grid covering the pairs and the plan's footprints: ``OUTDIR/dsm/dsm.tif`` (bands ``height_ellipsoid_m``, NaN where
+  no pair matched; ``count``, the points; ``spread_m``; ``pairs``, the pairs with a height; ``terrain_fill``, where
+  the terrain below comes from), and, for the orthos and the seams, ``OUTDIR/dsm/terrain.tif``: the same heights
+  with every hole filled, from its lower side inside the data, by the ground's trend outside (:func:`fill_holes`).
+
+The orthos then use ``terrain.tif`` as their terrain (with ``dsm.ortho_terrain``, the default), so
+``ortho.occlusion: mask`` and ``ortho.quality: true`` make true orthos on the images' own DSM, and the mosaic
+uses their quality layers. Task keys follow the other stages: a pair task's key is its images' and models'
+identity, the grid and the DSM options, and the adjustment's key; the fusion's the pairs' keys; every ortho waits
+for the fusion, so a new ``dsm.res`` reruns the DSM and everything after it, nothing before.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import GeoorthoError
+
+#: Pairs whose footprints overlap more than this (of the smaller one) have too little base to be worth matching.
+MAX_OVERLAP = 0.95
+
+TAGS = {"VERTICAL_REFERENCE": "ellipsoid",
+        "VERTICAL_DATUM": "the sensor models' ellipsoid (ellipsoidal heights), metres"}
+
+
+class StereoStageError(GeoorthoError):
+    """The DSM stage cannot make a DSM (no pair matched)."""
+
+
+@dataclass(frozen=True)
+class DSMStage:
+    """What the rest of the graph needs of the DSM stage: the fusion task's key and the terrain it writes."""
+
+    key: str
+    dsm: str
+    terrain_file: str
+    for_ortho: bool
+
+    @property
+    def terrain(self) -> dict:
+        """The orthos' terrain (the job's ``terrain`` section's keys) when they use the stereo DSM."""
+        return {"dem": self.terrain_file, "dem_vertical": "ellipsoid", "geoid_grid": None, "height_m": None,
+                "dsm": None}
+
+
+# --- the job file ----------------------------------------------------------------------------------------------------
+
+def _match_image(entry: str, folder: str, images) -> list:
+    full = os.path.normpath(os.path.join(folder, os.path.expanduser(os.path.expandvars(entry))))
+    hits = [i for i in images if i == full]
+    if not hits:
+        hits = [i for i in images if os.path.basename(i) == entry
+                or os.path.splitext(os.path.basename(i))[0] == entry]
+    return hits
+
+
+def resolve_pairs(pairs, folder: str, images) -> tuple[list, list]:
+    """``dsm.pairs`` as index pairs into ``images``; and the errors (one line each, naming the key)."""
+    out, errors = [], []
+    for k, pair in enumerate(pairs):
+        idx = []
+        for n, entry in enumerate(pair):
+            hits = _match_image(entry, folder, images)
+            if len(hits) != 1:
+                what = "names no image of the job" if not hits else f"names {len(hits)} images of the job"
+                errors.append(f"dsm.pairs.{k}.{n}: {entry!r} {what}")
+            else:
+                idx.append(images.index(hits[0]))
+        if len(idx) == 2:
+            if idx[0] == idx[1]:
+                errors.append(f"dsm.pairs.{k}: a pair of the same image ({os.path.basename(images[idx[0]])})")
+            else:
+                out.append(tuple(idx))
+    return out, errors
+
+
+def job_errors(settings: dict, folder: str, images) -> list[str]:
+    """The DSM section's errors beyond the schema's (see :func:`resolve_pairs`)."""
+    d = settings["dsm"]
+    if not d["enabled"]:
+        return []
+    if len(images) < 2:
+        return ["dsm: a DSM needs at least two images"]
+    if d["pairs"] == "auto":
+        return []
+    return resolve_pairs(d["pairs"], folder, list(images))[1]
+
+
+# --- the pairs ---------------------------------------------------------------------------------------------------
+
+def choose_pairs(footprints, *, max_pairs_per_image: int = 2, min_overlap: float = 0.3) -> list[tuple]:
+    """Stereo pairs from footprints (rings ``(xs, ys)`` in one projected CRS): each image with the
+    ``max_pairs_per_image`` others of the best ``overlap * (1 - overlap)`` (the overlap, of the smaller footprint,
+    is what can be matched; its complement is the base that gives the heights their precision), the overlap between
+    ``min_overlap`` and :data:`MAX_OVERLAP`; index pairs ``(i, j)``, ``i < j``, sorted, without repeats."""
+    from shapely.geometry import Polygon
+
+    polys = [Polygon(list(zip(*fp))).buffer(0) for fp in footprints]
+    n = len(polys)
+    overlap = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            small = min(polys[i].area, polys[j].area)
+            if small > 0 and polys[i].intersects(polys[j]):
+                overlap[i, j] = overlap[j, i] = polys[i].intersection(polys[j]).area / small
+    score = overlap * (1.0 - overlap)  # overlap to match, and the base its complement gives
+    chosen = set()
+    for i in range(n):
+        ok = [j for j in np.argsort(-score[i], kind="stable") if j != i and min_overlap <= overlap[i, j]
+              <= MAX_OVERLAP]
+        chosen.update(tuple(sorted((i, int(j)))) for j in ok[:max_pairs_per_image])
+    return sorted(chosen)
+
+
+def pair_name(image1: str, image2: str) -> str:
+    stem = (lambda p: os.path.splitext(os.path.basename(p))[0])
+    return f"{stem(image1)}__{stem(image2)}"
+
+
+def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, cores: int) -> DSMStage | None:
+    """The pair tasks and the fusion task, appended to ``tasks``; the stage for the orthos (None without pairs).
+
+    A job whose auto-chosen pairs are none (no two footprints overlap enough) has no DSM stage: its orthos use the
+    job's terrain, as the dry run shows.
+    """
+    from .graph import Task
+    from .journal import task_key
+
+    s = job.settings
+    d = s["dsm"]
+    images = [im.image for im in plan.images]
+    if d["pairs"] == "auto":
+        pairs = choose_pairs([im.footprint for im in plan.images], max_pairs_per_image=d["max_pairs_per_image"],
+                             min_overlap=d["min_overlap"])
+    else:
+        pairs = resolve_pairs(d["pairs"], job.folder, images)[0]
+    if not pairs:
+        return None
+    folder = os.path.join(out["root"], "dsm")
+    res = float(d["res"] or 2.0 * plan.res)
+    deps = (adjust_key,) if adjust_key else ()
+    options = {"res": res, "refine": d["refine"], "margin_px": d["disparity_margin_px"]}
+    pair_keys = []
+    for i, j in pairs:
+        a, b = plan.images[i], plan.images[j]
+        name = pair_name(a.image, b.image)
+        kw = dict(images=[a.image, b.image], models=[a.model, b.model], sensor=s["sensor"], crs=plan.crs,
+                  out=os.path.join(folder, "pairs", f"{name}.tif"), options=options)
+        key = task_key("dsm", name, options=kw, inputs=[a.image, b.image, a.model, b.model], deps=deps,
+                       version=version)
+        tasks.append(Task(key, "dsm", name, "dsm_pair", kw, deps, threads=cores))
+        pair_keys.append(key)
+    dsm_path, terrain_path = os.path.join(folder, "dsm.tif"), os.path.join(folder, "terrain.tif")
+    kw = dict(out=dsm_path, terrain_out=terrain_path, crs=plan.crs, res=res, bounds=list(plan.bounds),
+              options=options)
+    key = task_key("dsm", "fusion", options=kw, deps=pair_keys, version=version)
+    tasks.append(Task(key, "dsm", "fusion", "dsm_fuse", kw, tuple(pair_keys), threads=1))
+    return DSMStage(key=key, dsm=dsm_path, terrain_file=terrain_path, for_ortho=bool(d["ortho_terrain"]))
+
+
+# --- the pure core: fusion and hole filling ------------------------------------------------------------------------
+
+def _weighted_median(h, w):
+    """Per-cell weighted median along axis 0 of ``h`` (NaN: no value), weights ``w`` (one per layer)."""
+    w = np.where(np.isfinite(h), np.asarray(w, np.float64).reshape(-1, *([1] * (h.ndim - 1))), 0.0)
+    order = np.argsort(np.where(np.isfinite(h), h, np.inf), axis=0, kind="stable")
+    hs, ws = np.take_along_axis(h, order, 0), np.take_along_axis(w, order, 0)
+    cum = np.cumsum(ws, axis=0)
+    half = 0.5 * cum[-1]
+    first = np.argmax(cum >= half - 1e-12 * np.maximum(half, 1), axis=0)
+    return np.take_along_axis(hs, first[None], 0)[0]
+
+
+def fuse(heights, counts, spreads, weights=None) -> dict:
+    """Per-cell fusion of pair DSMs on one grid (``(pairs, rows, cols)`` arrays; NaN heights where a pair has none).
+
+    Returns ``height`` (the weighted median of the pairs' heights: ``weights`` per pair, default equal; the stage
+    gives each pair its base-to-height ratio squared, the inverse of its height variance), ``count`` (their points),
+    ``spread`` (the pairs' median absolute deviation where two or more pairs have a height, else the one pair's own
+    spread) and ``pairs``.
+    """
+    h = np.asarray(heights, np.float64)
+    has = np.isfinite(h)
+    n = has.sum(axis=0)
+    med = np.full(h.shape[1:], np.nan)
+    some = n > 0
+    w = np.ones(h.shape[0]) if weights is None else np.asarray(weights, np.float64)
+    med[some] = _weighted_median(h[:, some], w)
+    dev = np.abs(h - med)
+    spread = np.full(h.shape[1:], np.nan)
+    many = n > 1
+    spread[many] = np.nanmedian(dev[:, many], axis=0)
+    one = n == 1
+    if one.any():
+        s = np.asarray(spreads, np.float64)
+        spread[one] = np.nansum(np.where(has, s, np.nan)[:, one], axis=0)
+    count = np.where(has, np.asarray(counts, np.float64), 0).sum(axis=0)
+    return {"height": med, "count": count, "spread": spread, "pairs": n}
+
+
+#: Codes of the DSM's ``terrain_fill`` band: where the orthos' terrain (``terrain.tif``) comes from.
+MEASURED, HOLE_FILLED, EXTRAPOLATED = 0, 1, 2
+
+
+def _ground_trend(h, valid, *, iterations: int = 4, above_m: float = 0.5):
+    """A quadratic surface through the DSM's ground (cells more than ``above_m`` above the fit dropped at each
+    iteration: roofs and trees), evaluated on the whole grid."""
+    rows, cols = h.shape
+    yy, xx = np.mgrid[0:rows, 0:cols]
+    u, v = xx / max(cols - 1, 1) - 0.5, yy / max(rows - 1, 1) - 0.5
+    design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
+    idx = np.flatnonzero(valid)
+    if idx.size > 20000:
+        idx = idx[np.linspace(0, idx.size - 1, 20000).astype(int)]
+    a, z = design.reshape(-1, 6)[idx], h.ravel()[idx]
+    keep = np.ones(idx.size, bool)
+    for _ in range(iterations):
+        coef, *_ = np.linalg.lstsq(a[keep], z[keep], rcond=None)
+        keep = z - a @ coef <= above_m
+        if keep.sum() < 6:
+            break
+    return design @ coef
+
+
+def fill_holes(height, *, ground_band_m: float = 0.5, ground_percentile: float = 10.0, decay_cells: float = 10.0):
+    """``height`` with every NaN cell filled, for a terrain the orthos can use (the DSM itself keeps its holes);
+    returns the filled heights and a code per cell (:data:`MEASURED`, :data:`HOLE_FILLED`, :data:`EXTRAPOLATED`).
+
+    A hole inside the data (most are the ground one view of a pair does not see, beside a building) is filled from
+    its lower side: each cell takes the nearest of the hole's bordering cells that are within ``ground_band_m`` of
+    their ``ground_percentile``, so a hole between a roof and the street is street, not roof. Outside the data (holes
+    touching the grid's edge: ground no pair sees) the heights are extrapolated: a quadratic trend of the DSM's
+    ground plus the nearest measured cell's difference from it, fading over ``decay_cells``.
+    """
+    from scipy import ndimage
+
+    h = np.array(height, np.float64)
+    hole = ~np.isfinite(h)
+    code = np.where(hole, EXTRAPOLATED, MEASURED).astype(np.uint8)
+    if not hole.any():
+        return h, code
+    if hole.sum() > hole.size - 6:
+        raise StereoStageError("the DSM has too few heights to fill from")
+    labels, _ = ndimage.label(hole)
+    edge = set(np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])).tolist())
+    for k, sl in enumerate(ndimage.find_objects(labels), 1):
+        if k in edge:
+            continue
+        sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+        comp = labels[sl] == k
+        ring = ndimage.binary_dilation(comp, structure=np.ones((3, 3), bool)) & ~hole[sl]
+        ground = ring & (h[sl] <= np.percentile(h[sl][ring], ground_percentile) + ground_band_m)
+        _, (r, c) = ndimage.distance_transform_edt(~ground, return_indices=True)
+        h[sl][comp] = h[sl][r, c][comp]
+        code[sl][comp] = HOLE_FILLED
+    rest = ~np.isfinite(h)
+    if rest.any():
+        trend = _ground_trend(h, ~hole)
+        dist, (r, c) = ndimage.distance_transform_edt(rest, return_indices=True)
+        h[rest] = (trend + (h[r, c] - trend[r, c]) * np.exp(-dist / decay_cells))[rest]
+    return h, code
+
+
+# --- the tasks (in Dask workers) -----------------------------------------------------------------------------------
+
+def _read_image(path):
+    from ..raster import open_ungeoreferenced
+
+    with open_ungeoreferenced(path) as src:
+        return src.read(), src.dataset_mask() > 0
+
+
+def write_dsm(path, grid, bands: dict) -> None:
+    """A float32 GeoTIFF of ``bands`` (name -> array on ``grid``), NaN nodata, tagged ellipsoidal; atomic."""
+    import rasterio
+
+    from ..atomic import atomic_output
+
+    data = np.stack([np.asarray(b, np.float32) for b in bands.values()])
+    profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=len(bands), dtype="float32",
+                   crs=rasterio.crs.CRS.from_wkt(grid.crs.to_wkt()), transform=grid.transform, nodata=float("nan"),
+                   tiled=True, blockxsize=256, blockysize=256, compress="deflate")
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with atomic_output(path) as tmp:
+        with rasterio.open(tmp, "w", **profile) as dst:
+            dst.write(data)
+            dst.update_tags(**TAGS)
+            for b, name in enumerate(bands, 1):
+                dst.set_band_description(b, name)
+
+
+def _summary(summary: dict) -> dict:
+    """The pair's figures worth journalling (JSON numbers only)."""
+    keep = ("points", "cells", "cells_with_height", "matched_fraction", "median_ray_miss_m", "resolution_m",
+            "disparity_range", "tiles", "stated_vertical_max_px")
+    out = {k: summary[k] for k in keep if k in summary}
+    vd = (summary.get("rectification") or {}).get("vertical_disparity") or {}
+    if vd:
+        out["vertical_disparity"] = {k: vd[k] for k in ("median_abs_px", "p95_abs_px") if k in vd}
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
+
+
+def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()):
+    """One pair's DSM (with the adjusted models when the job adjusts) on the job's CRS and the cell lattice.
+
+    A pair the stereo chain cannot match (too few tie points, no stereo base) is a result without a DSM and its
+    reason (the fusion uses the other pairs), not a stopped job."""
+    from ..crs import as_crs
+    from ..errors import ConfigError
+    from ..stereo.calibrated import RectificationError
+    from ..stereo.epipolar_tiles import EpipolarError
+    from ..stereo.pipeline import stereo_dsm
+    from ..stereo.satellite import is_central, satellite_dsm
+    from .tasks import _model_for
+
+    adjusted = next((d["models"] for d in deps if isinstance(d, dict) and d.get("models")), {})
+    ms = [_model_for(im, adjusted.get(im, m), sensor) for im, m in zip(images, models)]
+    (d1, v1), (d2, v2) = _read_image(images[0]), _read_image(images[1])
+    run = stereo_dsm if all(is_central(m) for m in ms) else satellite_dsm
+    try:
+        extra = {"margin_px": options["margin_px"]} if run is stereo_dsm else {}
+        dsm, summary = run(d1, d2, *ms, resolution_m=options["res"], crs=as_crs(crs), valid1=v1, valid2=v2,
+                           refine=options["refine"], **extra)
+    except (RectificationError, EpipolarError, ConfigError) as exc:  # a pair that does not match: not bad input
+        if isinstance(exc, ConfigError) and exc.field != "points":
+            raise
+        return {"outputs": [], "path": None, "images": list(images), "failed": exc.one_line()}
+    write_dsm(out, dsm.grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread})
+    return {"outputs": [out], "path": out, "images": list(images), "summary": _summary(summary),
+            "base_to_height": _base_to_height(ms, float(np.nanmedian(dsm.height))) if run is stereo_dsm else None}
+
+
+def _base_to_height(models, ground_h_m: float) -> float:
+    """A frame pair's base (between the projection centres) over the centres' mean height above the DSM's median."""
+    from ..stereo.central import central_camera
+
+    c1, c2 = (central_camera(m).centre_ecef for m in models)
+    h = [models[0].ellipsoid.ecef_to_geodetic(*c)[2] for c in (c1, c2)]
+    return float(np.linalg.norm(c1 - c2) / max(0.5 * (h[0] + h[1]) - ground_h_m, 1e-6))
+
+
+def _fusion_grid(pair_paths, crs, res, bounds):
+    """One grid on the cell lattice covering every pair's DSM and the plan's footprints (plus two cells)."""
+    import rasterio
+
+    from ..crs import as_crs
+    from ..grid import GeoGrid
+
+    b = [bounds[0] - 2 * res, bounds[1] - 2 * res, bounds[2] + 2 * res, bounds[3] + 2 * res]
+    for p in pair_paths:
+        with rasterio.open(p) as ds:
+            pb = ds.bounds
+        b = [min(b[0], pb.left), min(b[1], pb.bottom), max(b[2], pb.right), max(b[3], pb.top)]
+    return GeoGrid.from_bounds(b, res, as_crs(crs))
+
+
+def _on_grid(path, grid):
+    """A pair DSM's bands pasted onto ``grid`` (same lattice: whole-cell offsets)."""
+    import rasterio
+
+    with rasterio.open(path) as ds:
+        data = ds.read().astype(np.float64)
+        t = ds.transform
+    c0 = int(round((t.c - grid.transform.c) / grid.transform.a))
+    r0 = int(round((t.f - grid.transform.f) / grid.transform.e))
+    full = np.full((3, *grid.shape), np.nan)
+    full[1] = 0
+    rows, cols = data.shape[1:]
+    full[:, r0:r0 + rows, c0:c0 + cols] = data
+    return full
+
+
+def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, threads=None, deps=()):
+    """The pairs' DSMs fused (:func:`fuse`) into ``out`` and, holes filled (:func:`fill_holes`), ``terrain_out``."""
+    from ..atomic import output_set
+
+    done = [d for d in deps if d.get("path")]
+    failed = {os.path.basename(d["images"][0]) + " + " + os.path.basename(d["images"][1]): d["failed"]
+              for d in deps if d.get("failed")}
+    if not done:
+        raise StereoStageError("no stereo pair gave a DSM: " + "; ".join(f"{k}: {v}" for k, v in failed.items()),
+                               field="dsm.pairs")
+    grid = _fusion_grid([d["path"] for d in done], crs, res, bounds)
+    stack = np.stack([_on_grid(d["path"], grid) for d in done], axis=1)
+    bh = [d.get("base_to_height") for d in done]
+    f = fuse(stack[0], stack[1], stack[2], weights=[b * b if b else 1.0 for b in bh] if all(bh) else None)
+    terrain, code = fill_holes(f["height"])
+    with output_set():
+        write_dsm(out, grid, {"height_ellipsoid_m": f["height"], "count": f["count"], "spread_m": f["spread"],
+                              "pairs": f["pairs"], "terrain_fill": code})
+        write_dsm(terrain_out, grid, {"height_ellipsoid_m": terrain})
+    valid = np.isfinite(f["height"])
+    return {"outputs": [out, terrain_out], "dsm": out, "terrain": terrain_out, "pairs": len(done),
+            "failed": failed, "shape": list(grid.shape), "res": float(res),
+            "cells_with_height": int(valid.sum()), "cells": int(valid.size),
+            "cells_extrapolated": int((code == EXTRAPOLATED).sum()),
+            "median_spread_m": float(np.nanmedian(f["spread"])) if valid.any() else None}
+
+
+TASKS = {"dsm_pair": pair_dsm, "dsm_fuse": fuse_dsm}

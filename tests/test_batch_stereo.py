@@ -1,0 +1,203 @@
+"""The batch job's DSM stage (geoortho.batch.stereo): images -> adjust -> DSM -> true orthos -> mosaic, on the
+synthetic block, against its true DSM; the journal's resume and rerun semantics for the new stage; the job file's
+``dsm`` section (schema, init, errors by key, dry run)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+import yaml
+
+pytest.importorskip("distributed")
+
+from geoortho.batch import JobError, load_job, run, starter_job  # noqa: E402
+from geoortho.batch.stereo import EXTRAPOLATED, HOLE_FILLED, MEASURED, choose_pairs, fill_holes, fuse  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    from geoortho.synthetic.scene import SceneConfig, make_scene, write_scene
+
+    sc = make_scene(SceneConfig(seed=5, n_images=4, width=240, height=180, supersample=1, workers=1, n_check=16,
+                                n_gcp=8))
+    out = tmp_path_factory.mktemp("stereo-scene")
+    return sc, write_scene(sc, out / "scene"), out
+
+
+def _job(scene, folder: Path, **over) -> Path:
+    """A job whose terrain is only a rough constant height (the block's median ground): the DSM stage gives the
+    orthos their terrain."""
+    sc, paths, _ = scene
+    folder.mkdir(parents=True, exist_ok=True)
+    job = {"images": [str(Path(p)) for p in paths["images"].values()],
+           "terrain": {"height_m": round(float(np.median(sc.terrain.dtm)), 1)},
+           "output": {"res": sc.config.gsd_m},
+           "adjust": {"enabled": True, "gps_sigma_m": None},
+           "control": {"gcp": str(paths["gcp_list"])},
+           "dsm": {"enabled": True},
+           "ortho": {"occlusion": "mask", "quality": True},
+           "mosaic": {"blend": "feather"},
+           "cluster": {"workers": 2}}
+    for k, v in over.items():
+        job[k] = {**job.get(k, {}), **v} if isinstance(v, dict) else v
+    p = folder / "job.yaml"
+    p.write_text(yaml.safe_dump(job))
+    return p
+
+
+# --- the pure parts ------------------------------------------------------------------------------------------------
+
+def test_pairs_from_footprints():
+    square = (lambda x0, y0: ((x0, x0 + 10, x0 + 10, x0), (y0, y0, y0 + 10, y0 + 10)))
+    # 0-1 overlap 70 %, 1-2 70 %, 0-2 40 %, 3 alone, 4 on top of 0 (99 %: no base), 4-1 71 %, 4-2 41 %
+    fps = [square(0, 0), square(3, 0), square(6, 0), square(50, 50), square(0.1, 0)]
+    # ranked by overlap * (1 - overlap): 40 % (0.24) before 70 % (0.21): the larger base
+    assert choose_pairs(fps, max_pairs_per_image=1) == [(0, 1), (0, 2), (2, 4)]
+    assert choose_pairs(fps, max_pairs_per_image=2) == [(0, 1), (0, 2), (1, 2), (1, 4), (2, 4)]
+    assert choose_pairs(fps, max_pairs_per_image=2, min_overlap=0.5) == [(0, 1), (1, 2), (1, 4)]
+
+
+def test_fusion_is_the_per_cell_median_of_the_pairs():
+    h = np.array([[[1.0, np.nan, 5.0]], [[2.0, np.nan, np.nan]], [[4.0, np.nan, np.nan]]])
+    f = fuse(h, np.ones_like(h) * 3, np.full_like(h, 0.25))
+    assert f["height"][0, 0] == 2.0 and np.isnan(f["height"][0, 1]) and f["height"][0, 2] == 5.0
+    assert list(f["pairs"][0]) == [3, 0, 1] and list(f["count"][0]) == [9, 0, 3]
+    assert f["spread"][0, 0] == 1.0 and f["spread"][0, 2] == 0.25  # MAD of 1, 2, 4; one pair: its own spread
+    w = fuse(h, np.ones_like(h), np.zeros_like(h), weights=[1.0, 1.0, 3.0])  # the precise pair outweighs two
+    assert w["height"][0, 0] == 4.0 and w["height"][0, 2] == 5.0
+    assert fuse(h, np.ones_like(h), np.zeros_like(h), weights=[2.0, 1.0, 1.0])["height"][0, 0] == 1.0
+
+
+def test_holes_are_filled_from_their_lower_side_and_outside_by_the_trend():
+    yy, xx = np.mgrid[0:40, 0:40].astype(float)
+    ground = 100 + 0.1 * xx + 0.05 * yy
+    h = ground.copy()
+    h[10:20, 10:20] += 8.0  # a roof
+    h[12:20, 20:24] = np.nan  # the street beside it, seen by one view only
+    h[:, 34:] = np.nan  # ground no pair sees
+    filled, code = fill_holes(h)
+    assert np.isfinite(filled).all()
+    assert (code[12:20, 20:24] == HOLE_FILLED).all() and (code[:, 34:] == EXTRAPOLATED).all()
+    assert (code[np.isfinite(h)] == MEASURED).all() and (filled[np.isfinite(h)] == h[np.isfinite(h)]).all()
+    assert np.abs(filled[12:20, 20:24] - ground[12:20, 20:24]).max() < 1.0  # street, not roof
+    assert np.abs(filled[:, 34:] - ground[:, 34:]).max() < 0.5  # the ground's trend, not a flat copy
+
+
+# --- the job file --------------------------------------------------------------------------------------------------
+
+def test_dsm_section_in_the_starter_file(scene, tmp_path):
+    _, paths, _ = scene
+    text = starter_job(tmp_path / "job.yaml", list(paths["images"].values()), height_m=760)
+    section = text[text.index("\ndsm:"):text.index("\northo:")]
+    for key in ("enabled: false", "pairs: auto", "max_pairs_per_image: 2", "res: null", "ortho_terrain: true"):
+        assert f"  {key}" in section, key
+    assert "# " in section
+    (tmp_path / "job.yaml").write_text(text)
+    assert load_job(tmp_path / "job.yaml").settings["dsm"]["enabled"] is False
+
+
+def test_bad_pairs_are_named_by_key(scene, tmp_path):
+    _, paths, _ = scene
+    p = _job(scene, tmp_path, dsm={"pairs": [["IMG_000", "nothing.tif"], ["IMG_001.tif", "IMG_001"]], "res": -1})
+    with pytest.raises(JobError) as e:
+        load_job(p)
+    lines = e.value.errors
+    assert any(ln.startswith("dsm.res: ") for ln in lines), lines
+    p = _job(scene, tmp_path, dsm={"pairs": [["IMG_000", "nothing.tif"], ["IMG_001.tif", "IMG_001"]]})
+    with pytest.raises(JobError) as e:
+        load_job(p)
+    assert e.value.errors == ["dsm.pairs.0.1: 'nothing.tif' names no image of the job",
+                              "dsm.pairs.1: a pair of the same image (IMG_001.tif)"]
+
+
+def test_dry_run_shows_the_dsm_stage(scene, tmp_path):
+    p = _job(scene, tmp_path, dsm={"pairs": [["IMG_000", "IMG_001"], ["IMG_002.tif", "IMG_003"]]})
+    r = run(load_job(p), tmp_path / "o", dry_run=True)
+    tasks = r.outputs["tasks"]
+    stages = [t["stage"] for t in tasks]
+    assert stages[:4] == ["adjust", "dsm", "dsm", "dsm"] and stages[4] == "ortho"
+    assert [t["name"] for t in tasks[1:4]] == ["IMG_000__IMG_001", "IMG_002__IMG_003", "fusion"]
+    fusion = tasks[3]["key"]
+    assert all(fusion in t["deps"] for t in tasks if t["stage"] == "ortho")
+    assert not (tmp_path / "o").exists()
+
+
+# --- a whole job ---------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def finished(scene, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("stereo-job")
+    p = _job(scene, folder)
+    return p, folder / "out", run(load_job(p), folder / "out")
+
+
+def _dsm(path):
+    from geoortho.crs import as_crs
+    from geoortho.grid import GeoGrid
+
+    with rasterio.open(path) as ds:
+        return ds.read().astype(np.float64), GeoGrid(as_crs(ds.crs), ds.transform, (ds.height, ds.width)), \
+            list(ds.descriptions), ds.tags()
+
+
+@pytest.mark.slow
+def test_the_job_makes_a_dsm_matching_the_truth_and_true_orthos_on_it(finished, scene):
+    from geoortho.synthetic.stereo_tour import dsm_against_truth, pair_coverage
+
+    sc = scene[0]
+    p, out, result = finished
+    stages = [k.split("-")[0] for k in result.ran]
+    assert stages.count("adjust") == 1 and stages.count("dsm") >= 3 and stages.count("ortho") == 4
+    rep = json.loads((out / "report" / "report.json").read_text())
+    d = rep["stages"]["dsm"]
+    assert d["pairs"] >= 2 and not d["failed"]
+    bands, grid, names, tags = _dsm(out / "dsm" / "dsm.tif")
+    assert names == ["height_ellipsoid_m", "count", "spread_m", "pairs", "terrain_fill"]
+    assert tags["VERTICAL_REFERENCE"] == "ellipsoid"
+    import geoortho
+
+    reg = geoortho.load_plugins()
+    models = {Path(i).stem: reg.open_sensor(i) for i in scene[1]["images"].values()}
+    pairs = [tuple(models[Path(i).stem] for i in r["images"]) for k, r in result.results.items()
+             if k.startswith("dsm-IMG")]
+    fig = dsm_against_truth(bands[0], grid, sc.terrain, covered=pair_coverage(grid, sc.terrain, pairs))
+    # this small block's DSM from the adjusted models: 0.14 m median |dh| measured (0.09-0.10 m for its cross-strip
+    # and diagonal pairs alone; the along-strip pair IMG_000/IMG_001, half their base, 0.33 m with a -0.23 m bias,
+    # alone where it sees; docs/stereo.md); the demo's larger block meets half a GSD
+    assert fig["median_abs_dh_m"] < 0.75 * sc.config.gsd_m, fig
+    assert fig["p90_abs_dh_m"] < 1.0 and fig["completeness"] > 0.8, fig
+    bh = [r["base_to_height"] for k, r in result.results.items() if k.startswith("dsm-IMG")]
+    assert all(0.02 < b < 1.0 for b in bh), bh
+    # the orthos are true orthos on that DSM (terrain.tif), with quality layers the mosaic used
+    with rasterio.open(out / "dsm" / "terrain.tif") as t:
+        assert t.count == 1 and np.isfinite(t.read(1)).all()
+    ortho = sorted((out / "orthophotos").glob("IMG_*.tif"))
+    assert len([o for o in ortho if o.name.endswith(".quality.tif")]) == 4
+    from geoortho.synthetic import tour
+    from geoortho.synthetic.stereo_tour import extrapolated_on
+
+    surface = sc.terrain.surface()
+    first = next(o for o in ortho if not o.name.endswith(".quality.tif"))
+    far = extrapolated_on(tour._read(first)[2], out / "dsm" / "dsm.tif")  # ground no pair sees: not the DSM's
+    m = tour._ortho_against_truth(sc, surface, first.stem, first, 32, far)
+    assert m.n >= 5 and m.rms_px < 0.5, m.as_dict()  # 0.35 px measured (the adjusted model and this DSM)
+    assert (out / "orthomosaic" / "orthomosaic.tif").is_file()
+
+
+@pytest.mark.slow
+def test_resume_reruns_nothing_and_a_new_dsm_res_only_the_dsm_and_after(finished, scene):
+    p, out, result = finished
+    again = run(load_job(p), out, resume=True)
+    assert not again.ran and len(again.cached) == len(result.ran)
+    changed = run(load_job(p, overrides={"dsm": {"res": 0.5}}), out, resume=True)
+    ran = sorted({k.split("-")[0] for k in changed.ran})
+    assert ran == ["dsm", "mosaic", "ortho", "seams"], ran  # not the adjustment
+    with rasterio.open(out / "dsm" / "dsm.tif") as ds:
+        assert ds.res == pytest.approx((0.5, 0.5))
+    ortho_only = run(load_job(p, overrides={"dsm": {"res": 0.5}, "ortho": {"resampling": "cubic"}}), out,
+                     resume=True)
+    assert sorted({k.split("-")[0] for k in ortho_only.ran}) == ["mosaic", "ortho", "seams"]  # not the DSM
