@@ -8,7 +8,8 @@
   on one grid against the truth: cells with a height, median and p90 |dh| (all cells; open ground), and on each
   pair's own cells the fused DSM's median / p90 beside the pair's.
 * ``tower``: a pair with a 3 x 3 m tower 30 m tall in the middle (too small for the tie points): the tower's cells
-  within 1 m of its roof without and with the DEM (the true DSM, margin 5 m), and the cells with a height.
+  within 1 m of its roof without and with a DEM (the true DSM; the true DSM at 2 m posts, block maximum and block
+  mean; margin 5 m), and the cells with a height.
 * ``pleiades3`` (needs ``GEOORTHO_TEST_DATA``): the shared data has no satellite triplet, so two overlapping crops of
   the Pleiades pair's img_01 (one acquisition: that pair is refused for its base/height) and the part of img_02 that
   sees both; each pair's DSM and the fused one against s2p's ``dsm_s2p.tif`` on its grid.
@@ -103,6 +104,21 @@ def _tower_terrain(make_terrain, side_m=3.0, tall_m=30.0):
     return make
 
 
+def _coarse_dem(terrain, k, how):
+    """The terrain's DSM on posts ``k`` times coarser (block maximum or mean), as an in-memory DEM."""
+    from affine import Affine
+
+    from geoortho.grid import GeoGrid
+    from geoortho.synthetic.terrain import RasterSurface
+
+    rows, cols = (n // k * k for n in terrain.dsm.shape)
+    blocks = terrain.dsm[:rows, :cols].reshape(rows // k, k, cols // k, k)
+    values = blocks.max(axis=(1, 3)) if how == "max" else blocks.mean(axis=(1, 3))
+    t = terrain.grid.transform
+    grid = GeoGrid(terrain.grid.crs, Affine(t.a * k, 0.0, t.c, 0.0, t.e * k, t.f), values.shape)
+    return RasterSurface(grid, values)
+
+
 def tower_scene() -> dict:
     import geoortho.synthetic.scene as scene_module
     from geoortho.stereo.pipeline import stereo_dsm
@@ -117,7 +133,10 @@ def tower_scene() -> dict:
     images, models, valids = _arrays(scene)
     roof = scene.terrain.buildings[-1]
     out = {"roof_h_m": roof.roof_h_m, "runs": []}
-    for name, dem in (("tie points", None), ("DEM (true DSM, margin 5 m)", scene.terrain.surface())):
+    dems = [("tie points", None), ("DEM: the true DSM (0.25 m posts), margin 5 m", scene.terrain.surface())]
+    for how in ("max", "mean"):
+        dems.append((f"DEM: the true DSM at 2 m posts (block {how}), margin 5 m", _coarse_dem(scene.terrain, 8, how)))
+    for name, dem in dems:
         t0 = time.perf_counter()
         dsm, s = stereo_dsm(images[0], images[1], models[0], models[1], valid1=valids[0], valid2=valids[1],
                             resolution_m=0.4, dem=dem)
