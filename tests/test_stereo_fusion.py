@@ -261,7 +261,7 @@ def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_p
 # --- the command line's errors -----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("case", ["one_image", "twice", "models", "margin", "cap", "overlap", "dem_missing",
-                                  "dem_vertical"])
+                                  "dem_vertical", "exists"])
 def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
     _, paths = triplet
     out = tmp_path / "d.tif"
@@ -274,10 +274,13 @@ def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
             "overlap": ([*paths, "--min-overlap", "1.5"], "--min-overlap must be in [0, 1)"),
             "dem_missing": ([*paths, "--dem", tmp_path / "nope.tif", "--dem-vertical", "ellipsoid"],
                             "nope.tif: DEM file not found"),
-            "dem_vertical": ([*paths, "--dem", tower[2]], "state it with --dem-vertical")}[case]
+            "dem_vertical": ([*paths, "--dem", tower[2]], "state it with --dem-vertical"),
+            "exists": ([*paths], "d.tif")}[case]
+    if case == "exists":
+        out.write_bytes(b"earlier")
     code, stdout, err = _run(capsys, *args[0], "-o", out)
     assert code == 2 and err.count("\n") == 1 and err.startswith("geoortho: error:") and args[1] in err, err
-    assert not out.exists()
+    assert (out.read_bytes() == b"earlier") if case == "exists" else not out.exists()
 
 
 # --- satellite images: the Pleiades pair is two images only; two crops of one acquisition make a third ------------
