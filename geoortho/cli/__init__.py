@@ -56,6 +56,8 @@ class _DeferredRegistry:
         return self._registry
 
     def __getattr__(self, name):
+        if name.startswith("__") or name in ("_registry", "group"):  # copy/pickle probes, a half-built proxy
+            raise AttributeError(name)
         return getattr(self.get(), name)
 
 
