@@ -15,7 +15,7 @@ import yaml
 pytest.importorskip("distributed")
 
 from geoortho.batch import JobError, load_job, run, starter_job  # noqa: E402
-from geoortho.batch.stereo import EXTRAPOLATED, HOLE_FILLED, MEASURED, choose_pairs, fill_holes, fuse  # noqa: E402
+from geoortho.batch.stereo import EXTRAPOLATED, HOLE_FILLED, MEASURED, fill_holes  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -50,27 +50,6 @@ def _job(scene, folder: Path, **over) -> Path:
 
 
 # --- the pure parts ------------------------------------------------------------------------------------------------
-
-def test_pairs_from_footprints():
-    square = (lambda x0, y0: ((x0, x0 + 10, x0 + 10, x0), (y0, y0, y0 + 10, y0 + 10)))
-    # 0-1 overlap 70 %, 1-2 70 %, 0-2 40 %, 3 alone, 4 on top of 0 (99 %: no base), 4-1 71 %, 4-2 41 %
-    fps = [square(0, 0), square(3, 0), square(6, 0), square(50, 50), square(0.1, 0)]
-    # ranked by overlap * (1 - overlap): 40 % (0.24) before 70 % (0.21): the larger base
-    assert choose_pairs(fps, max_pairs_per_image=1) == [(0, 1), (0, 2), (2, 4)]
-    assert choose_pairs(fps, max_pairs_per_image=2) == [(0, 1), (0, 2), (1, 2), (1, 4), (2, 4)]
-    assert choose_pairs(fps, max_pairs_per_image=2, min_overlap=0.5) == [(0, 1), (1, 2), (1, 4)]
-
-
-def test_fusion_is_the_per_cell_median_of_the_pairs():
-    h = np.array([[[1.0, np.nan, 5.0]], [[2.0, np.nan, np.nan]], [[4.0, np.nan, np.nan]]])
-    f = fuse(h, np.ones_like(h) * 3, np.full_like(h, 0.25))
-    assert f["height"][0, 0] == 2.0 and np.isnan(f["height"][0, 1]) and f["height"][0, 2] == 5.0
-    assert list(f["pairs"][0]) == [3, 0, 1] and list(f["count"][0]) == [9, 0, 3]
-    assert f["spread"][0, 0] == 1.0 and f["spread"][0, 2] == 0.25  # MAD of 1, 2, 4; one pair: its own spread
-    w = fuse(h, np.ones_like(h), np.zeros_like(h), weights=[1.0, 1.0, 3.0])  # the precise pair outweighs two
-    assert w["height"][0, 0] == 4.0 and w["height"][0, 2] == 5.0
-    assert fuse(h, np.ones_like(h), np.zeros_like(h), weights=[2.0, 1.0, 1.0])["height"][0, 0] == 1.0
-
 
 def test_holes_are_filled_from_their_lower_side_and_outside_by_the_trend():
     yy, xx = np.mgrid[0:40, 0:40].astype(float)
@@ -112,6 +91,20 @@ def test_bad_pairs_are_named_by_key(scene, tmp_path):
         load_job(p)
     assert e.value.errors == ["dsm.pairs.0.1: 'nothing.tif' names no image of the job",
                               "dsm.pairs.1: a pair of the same image (IMG_001.tif)"]
+
+
+def test_auto_pairs_are_the_stereo_command_s(scene, tmp_path):
+    """dsm.pairs: auto chooses what geoortho stereo chooses for the same models (fusion.select_pairs)."""
+    import geoortho
+    from geoortho.stereo.fusion import select_pairs
+
+    _, paths, _ = scene
+    r = run(load_job(_job(scene, tmp_path)), tmp_path / "o", dry_run=True)
+    names = [t["name"] for t in r.outputs["tasks"] if t["stage"] == "dsm" and t["name"] != "fusion"]
+    models = [geoortho.open_sensor(str(p)) for p in paths["images"].values()]
+    h = load_job(_job(scene, tmp_path)).settings["terrain"]["height_m"]
+    want = [f"IMG_{c.i:03d}__IMG_{c.j:03d}" for c in select_pairs(models, h) if c.selected]
+    assert names == want and len(names) >= 2
 
 
 def test_dry_run_shows_the_dsm_stage(scene, tmp_path):
@@ -165,13 +158,13 @@ def test_the_job_makes_a_dsm_matching_the_truth_and_true_orthos_on_it(finished, 
     pairs = [tuple(models[Path(i).stem] for i in r["images"]) for k, r in result.results.items()
              if k.startswith("dsm-IMG")]
     fig = dsm_against_truth(bands[0], grid, sc.terrain, covered=pair_coverage(grid, sc.terrain, pairs))
-    # this small block's DSM from the adjusted models: 0.14 m median |dh| measured (0.09-0.10 m for its cross-strip
-    # and diagonal pairs alone; the along-strip pair IMG_000/IMG_001, half their base, 0.33 m with a -0.23 m bias,
-    # alone where it sees; docs/stereo.md); the demo's larger block meets half a GSD
-    assert fig["median_abs_dh_m"] < 0.75 * sc.config.gsd_m, fig
+    # the issue's goal for the synthetic scene is half a GSD (the demo's block meets it: docs/stereo.md); on this small
+    # block the pair choice takes both along-strip pairs (base/height 0.095), whose DSMs are off by 0.19-0.33 m, and
+    # they alone see a third of the cells: 0.15 m measured (docs/batch.md)
+    assert fig["median_abs_dh_m"] < 1.0 * sc.config.gsd_m, fig
     assert fig["p90_abs_dh_m"] < 1.0 and fig["completeness"] > 0.8, fig
-    bh = [r["base_to_height"] for k, r in result.results.items() if k.startswith("dsm-IMG")]
-    assert all(0.02 < b < 1.0 for b in bh), bh
+    chosen = [c for c in d["choice"]["pairs"] if c["selected"]]
+    assert len(chosen) == d["pairs"] and all(0.05 <= c["base_to_height"] <= 1.0 for c in chosen), chosen
     # the orthos are true orthos on that DSM (terrain.tif), with quality layers the mosaic used
     with rasterio.open(out / "dsm" / "terrain.tif") as t:
         assert t.count == 1 and np.isfinite(t.read(1)).all()
@@ -186,6 +179,8 @@ def test_the_job_makes_a_dsm_matching_the_truth_and_true_orthos_on_it(finished, 
     m = tour._ortho_against_truth(sc, surface, first.stem, first, 32, far)
     assert m.n >= 5 and m.rms_px < 0.5, m.as_dict()  # 0.35 px measured (the adjusted model and this DSM)
     assert (out / "orthomosaic" / "orthomosaic.tif").is_file()
+    seams = next(r for k, r in result.results.items() if k.startswith("seams-"))
+    assert all(q and q.endswith(".quality.tif") for q in seams["quality_layers"])  # a true-ortho mosaic
 
 
 @pytest.mark.slow

@@ -86,12 +86,15 @@ SCHEMA: dict = {
                                                 "maxItems": 2}}]}, "auto",
                           "auto (chosen from the footprints) or a list of pairs of images (paths or names)."),
             "max_pairs_per_image": _key({"type": "integer", "minimum": 1}, 2,
-                                        "auto: each image with this many images its footprint overlaps most."),
-            "min_overlap": _key({"type": "number", "minimum": 0, "maximum": 1}, 0.3,
-                                "auto: the least overlap of two footprints (of the smaller one) to pair them."),
+                                        "auto: at most this many pairs per image (chosen as `geoortho stereo` "
+                                        "chooses them: by the ground each adds times its base/height)."),
+            "min_overlap": _key({"type": "number", "minimum": 0, "exclusiveMaximum": 1}, 0.3,
+                                "auto: the least overlap of a pair (the share of an image the other sees)."),
             "res": _key({"type": ["number", "null"], "exclusiveMinimum": 0}, None,
                         "DSM cell size in the output CRS's units (default: twice the output pixel size)."),
             "refine": _key({"type": "boolean"}, True, "Sub-pixel refinement of the disparities (refine_lk)."),
+            "agree_m": _key({"type": ["number", "null"], "exclusiveMinimum": 0}, None,
+                            "Fusion: pairs within this of a cell's median agree (default: twice the cell size)."),
             "disparity_margin_px": _key({"type": "integer", "minimum": 0}, 12,
                                         "Frame pairs: widening of the tie points' disparity range on each side "
                                         "(roofs above every tie point are matched within it)."),

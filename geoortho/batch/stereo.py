@@ -2,18 +2,21 @@
 
 With ``dsm.enabled`` the graph gains one task per stereo pair and one fusion task (stage ``dsm``):
 
-* **pairs**: listed in the job (``dsm.pairs``: pairs of image paths or names) or chosen from the plan's footprints
-  (:func:`choose_pairs`: each image with the ``dsm.max_pairs_per_image`` images of the best overlap times base,
-  within ``dsm.min_overlap`` .. 0.95 of the smaller footprint);
+* **pairs**: listed in the job (``dsm.pairs``: pairs of image paths or names) or chosen as ``geoortho stereo``
+  chooses them (:func:`auto_pairs`: :func:`geoortho.stereo.fusion.select_pairs` on the images' models, greedily by
+  the ground each pair adds times its base-to-height ratio, at most ``dsm.max_pairs_per_image`` per image, overlaps
+  of at least ``dsm.min_overlap``);
 * **a pair task** (:func:`pair_dsm`) makes the pair's DSM with the adjusted models when the job adjusts
   (:func:`geoortho.stereo.pipeline.stereo_dsm` for frame pairs, :func:`geoortho.stereo.satellite.satellite_dsm` for
   pushbroom and RPC pairs), gridded on the job's CRS at ``dsm.res`` (default twice the output pixel) on the lattice
   of multiples of the cell size, so every pair's cells coincide; ``OUTDIR/dsm/pairs/A__B.tif``;
-* **the fusion task** (:func:`fuse_dsm`) takes the per-cell median of the pairs' heights, each pair weighted by its
-  base-to-height ratio squared (:func:`fuse`), onto one grid covering the pairs and the plan's footprints: ``OUTDIR/dsm/dsm.tif`` (bands ``height_ellipsoid_m``, NaN where
-  no pair matched; ``count``, the points; ``spread_m``; ``pairs``, the pairs with a height; ``terrain_fill``, where
-  the terrain below comes from), and, for the orthos and the seams, ``OUTDIR/dsm/terrain.tif``: the same heights
-  with every hole filled, from its lower side inside the data, by the ground's trend outside (:func:`fill_holes`).
+* **the fusion task** (:func:`fuse_dsm`) takes the per-cell median of the pairs' heights with the agreement test of
+  :func:`geoortho.stereo.fusion.fuse_dsms` (pairs within ``dsm.agree_m`` of the median kept; two must agree where two
+  or more have a height), onto one grid covering the pairs and the plan's footprints: ``OUTDIR/dsm/dsm.tif``
+  (bands ``height_ellipsoid_m``, NaN where no pair matched; ``count``, the points; ``spread_m``; ``pairs``, the
+  pairs with a height; ``terrain_fill``, where the terrain below comes from), and, for the orthos and the seams,
+  ``OUTDIR/dsm/terrain.tif``: the same heights with every hole filled, from its lower side inside the data, by the
+  ground's trend outside (:func:`fill_holes`).
 
 The orthos then use ``terrain.tif`` as their terrain (with ``dsm.ortho_terrain``, the default), so
 ``ortho.occlusion: mask`` and ``ortho.quality: true`` make true orthos on the images' own DSM, and the mosaic
@@ -30,9 +33,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import GeoorthoError
-
-#: Pairs whose footprints overlap more than this (of the smaller one) have too little base to be worth matching.
-MAX_OVERLAP = 0.95
 
 TAGS = {"VERTICAL_REFERENCE": "ellipsoid",
         "VERTICAL_DATUM": "the sensor models' ellipsoid (ellipsoidal heights), metres"}
@@ -103,28 +103,23 @@ def job_errors(settings: dict, folder: str, images) -> list[str]:
 
 # --- the pairs ---------------------------------------------------------------------------------------------------
 
-def choose_pairs(footprints, *, max_pairs_per_image: int = 2, min_overlap: float = 0.3) -> list[tuple]:
-    """Stereo pairs from footprints (rings ``(xs, ys)`` in one projected CRS): each image with the
-    ``max_pairs_per_image`` others of the best ``overlap * (1 - overlap)`` (the overlap, of the smaller footprint,
-    is what can be matched; its complement is the base that gives the heights their precision), the overlap between
-    ``min_overlap`` and :data:`MAX_OVERLAP`; index pairs ``(i, j)``, ``i < j``, sorted, without repeats."""
-    from shapely.geometry import Polygon
+def auto_pairs(models, ground=None, *, images=None, max_pairs_per_image: int = 2, min_overlap: float = 0.3):
+    """The pairs ``geoortho stereo`` would choose for these models (:func:`geoortho.stereo.fusion.select_pairs` at
+    the scene height where the models' centre rays meet ``ground``, the job's terrain, or without it from the tie
+    points of ``images``: :func:`~geoortho.stereo.fusion.scene_height`): index pairs ``(i, j)`` in the order chosen,
+    and every pair's choice as JSON (overlap, base/height, why chosen or not)."""
+    from ..stereo.fusion import scene_height, select_pairs
 
-    polys = [Polygon(list(zip(*fp))).buffer(0) for fp in footprints]
-    n = len(polys)
-    overlap = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            small = min(polys[i].area, polys[j].area)
-            if small > 0 and polys[i].intersects(polys[j]):
-                overlap[i, j] = overlap[j, i] = polys[i].intersection(polys[j]).area / small
-    score = overlap * (1.0 - overlap)  # overlap to match, and the base its complement gives
-    chosen = set()
-    for i in range(n):
-        ok = [j for j in np.argsort(-score[i], kind="stable") if j != i and min_overlap <= overlap[i, j]
-              <= MAX_OVERLAP]
-        chosen.update(tuple(sorted((i, int(j)))) for j in ok[:max_pairs_per_image])
-    return sorted(chosen)
+    h0 = scene_height(models, dem=ground, images=images)
+    choices = select_pairs(models, h0, min_overlap=min_overlap, max_pairs_per_image=max_pairs_per_image)
+    return [(c.i, c.j) for c in choices if c.selected], {"scene_height_m": h0,
+                                                        "pairs": [c.as_dict() for c in choices]}
+
+
+def stage_options(section: dict, res: float) -> dict:
+    """What the pair and fusion tasks take of the job's ``dsm`` section (``res``: the cell size decided)."""
+    return {"res": float(res), "refine": section["refine"], "margin_px": section["disparity_margin_px"],
+            "agree_m": section["agree_m"]}
 
 
 def pair_name(image1: str, image2: str) -> str:
@@ -141,12 +136,19 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
     from .graph import Task
     from .journal import task_key
 
+    from .tasks import _model_for, _registry, _terrain
+
     s = job.settings
     d = s["dsm"]
     images = [im.image for im in plan.images]
+    choice = None
     if d["pairs"] == "auto":
-        pairs = choose_pairs([im.footprint for im in plan.images], max_pairs_per_image=d["max_pairs_per_image"],
-                             min_overlap=d["min_overlap"])
+        registry = _registry()
+        models = [_model_for(im.image, im.model, s["sensor"], registry) for im in plan.images]
+        pairs, choice = auto_pairs(models, _terrain(s["terrain"]), max_pairs_per_image=d["max_pairs_per_image"],
+                                   min_overlap=d["min_overlap"])
+        for c in choice["pairs"]:
+            c["images"] = [os.path.basename(images[k]) for k in c["images"]]
     else:
         pairs = resolve_pairs(d["pairs"], job.folder, images)[0]
     if not pairs:
@@ -154,7 +156,7 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
     folder = os.path.join(out["root"], "dsm")
     res = float(d["res"] or 2.0 * plan.res)
     deps = (adjust_key,) if adjust_key else ()
-    options = {"res": res, "refine": d["refine"], "margin_px": d["disparity_margin_px"]}
+    options = stage_options(d, res)
     pair_keys = []
     for i, j in pairs:
         a, b = plan.images[i], plan.images[j]
@@ -167,51 +169,13 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
         pair_keys.append(key)
     dsm_path, terrain_path = os.path.join(folder, "dsm.tif"), os.path.join(folder, "terrain.tif")
     kw = dict(out=dsm_path, terrain_out=terrain_path, crs=plan.crs, res=res, bounds=list(plan.bounds),
-              options=options)
+              options=options, choice=choice)
     key = task_key("dsm", "fusion", options=kw, deps=pair_keys, version=version)
     tasks.append(Task(key, "dsm", "fusion", "dsm_fuse", kw, tuple(pair_keys), threads=1))
     return DSMStage(key=key, dsm=dsm_path, terrain_file=terrain_path, for_ortho=bool(d["ortho_terrain"]))
 
 
 # --- the pure core: fusion and hole filling ------------------------------------------------------------------------
-
-def _weighted_median(h, w):
-    """Per-cell weighted median along axis 0 of ``h`` (NaN: no value), weights ``w`` (one per layer)."""
-    w = np.where(np.isfinite(h), np.asarray(w, np.float64).reshape(-1, *([1] * (h.ndim - 1))), 0.0)
-    order = np.argsort(np.where(np.isfinite(h), h, np.inf), axis=0, kind="stable")
-    hs, ws = np.take_along_axis(h, order, 0), np.take_along_axis(w, order, 0)
-    cum = np.cumsum(ws, axis=0)
-    half = 0.5 * cum[-1]
-    first = np.argmax(cum >= half - 1e-12 * np.maximum(half, 1), axis=0)
-    return np.take_along_axis(hs, first[None], 0)[0]
-
-
-def fuse(heights, counts, spreads, weights=None) -> dict:
-    """Per-cell fusion of pair DSMs on one grid (``(pairs, rows, cols)`` arrays; NaN heights where a pair has none).
-
-    Returns ``height`` (the weighted median of the pairs' heights: ``weights`` per pair, default equal; the stage
-    gives each pair its base-to-height ratio squared, the inverse of its height variance), ``count`` (their points),
-    ``spread`` (the pairs' median absolute deviation where two or more pairs have a height, else the one pair's own
-    spread) and ``pairs``.
-    """
-    h = np.asarray(heights, np.float64)
-    has = np.isfinite(h)
-    n = has.sum(axis=0)
-    med = np.full(h.shape[1:], np.nan)
-    some = n > 0
-    w = np.ones(h.shape[0]) if weights is None else np.asarray(weights, np.float64)
-    med[some] = _weighted_median(h[:, some], w)
-    dev = np.abs(h - med)
-    spread = np.full(h.shape[1:], np.nan)
-    many = n > 1
-    spread[many] = np.nanmedian(dev[:, many], axis=0)
-    one = n == 1
-    if one.any():
-        s = np.asarray(spreads, np.float64)
-        spread[one] = np.nansum(np.where(has, s, np.nan)[:, one], axis=0)
-    count = np.where(has, np.asarray(counts, np.float64), 0).sum(axis=0)
-    return {"height": med, "count": count, "spread": spread, "pairs": n}
-
 
 #: Codes of the DSM's ``terrain_fill`` band: where the orthos' terrain (``terrain.tif``) comes from.
 MEASURED, HOLE_FILLED, EXTRAPOLATED = 0, 1, 2
@@ -278,7 +242,8 @@ def fill_holes(height, *, ground_band_m: float = 0.5, ground_percentile: float =
 
 # --- the tasks (in Dask workers) -----------------------------------------------------------------------------------
 
-def _read_image(path):
+def read_image(path):
+    """An image's pixels and where it has them (its dataset mask), without a georeference warning."""
     from ..raster import open_ungeoreferenced
 
     with open_ungeoreferenced(path) as src:
@@ -330,7 +295,7 @@ def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()
 
     adjusted = next((d["models"] for d in deps if isinstance(d, dict) and d.get("models")), {})
     ms = [_model_for(im, adjusted.get(im, m), sensor) for im, m in zip(images, models)]
-    (d1, v1), (d2, v2) = _read_image(images[0]), _read_image(images[1])
+    (d1, v1), (d2, v2) = read_image(images[0]), read_image(images[1])
     run = stereo_dsm if all(is_central(m) for m in ms) else satellite_dsm
     try:
         extra = {"margin_px": options["margin_px"]} if run is stereo_dsm else {}
@@ -342,16 +307,7 @@ def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()
         return {"outputs": [], "path": None, "images": list(images), "failed": exc.one_line()}
     write_dsm(out, dsm.grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread})
     return {"outputs": [out], "path": out, "images": list(images), "summary": _summary(summary),
-            "base_to_height": _base_to_height(ms, float(np.nanmedian(dsm.height))) if run is stereo_dsm else None}
-
-
-def _base_to_height(models, ground_h_m: float) -> float:
-    """A frame pair's base (between the projection centres) over the centres' mean height above the DSM's median."""
-    from ..stereo.central import central_camera
-
-    c1, c2 = (central_camera(m).centre_ecef for m in models)
-    h = [models[0].ellipsoid.ecef_to_geodetic(*c)[2] for c in (c1, c2)]
-    return float(np.linalg.norm(c1 - c2) / max(0.5 * (h[0] + h[1]) - ground_h_m, 1e-6))
+}
 
 
 def _fusion_grid(pair_paths, crs, res, bounds):
@@ -385,8 +341,10 @@ def _on_grid(path, grid):
     return full
 
 
-def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, threads=None, deps=()):
-    """The pairs' DSMs fused (:func:`fuse`) into ``out`` and, holes filled (:func:`fill_holes`), ``terrain_out``."""
+def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, choice=None, threads=None, deps=()):
+    """The pairs' DSMs fused (:func:`geoortho.stereo.fusion.fuse_dsms`: the per-cell median with the agreement
+    test) into ``out`` and, holes filled (:func:`fill_holes`), ``terrain_out``; ``choice``: how the pairs were
+    chosen (for the report)."""
     from ..atomic import output_set
 
     done = [d for d in deps if d.get("path")]
@@ -395,21 +353,24 @@ def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, threads=None, deps=
     if not done:
         raise StereoStageError("no stereo pair gave a DSM: " + "; ".join(f"{k}: {v}" for k, v in failed.items()),
                                field="dsm.pairs")
+    from ..stereo.dsm import GriddedDSM
+    from ..stereo.fusion import fuse_dsms
+
     grid = _fusion_grid([d["path"] for d in done], crs, res, bounds)
-    stack = np.stack([_on_grid(d["path"], grid) for d in done], axis=1)
-    bh = [d.get("base_to_height") for d in done]
-    f = fuse(stack[0], stack[1], stack[2], weights=[b * b if b else 1.0 for b in bh] if all(bh) else None)
-    terrain, code = fill_holes(f["height"])
+    layers = [_on_grid(d["path"], grid) for d in done]
+    dsm, stats = fuse_dsms([GriddedDSM(grid, a[0], a[1], a[2]) for a in layers], agree_m=options["agree_m"] or 2 * res)
+    n_pairs = np.sum([np.isfinite(a[0]) for a in layers], axis=0)
+    terrain, code = fill_holes(dsm.height)
     with output_set():
-        write_dsm(out, grid, {"height_ellipsoid_m": f["height"], "count": f["count"], "spread_m": f["spread"],
-                              "pairs": f["pairs"], "terrain_fill": code})
+        write_dsm(out, grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread,
+                              "pairs": n_pairs, "terrain_fill": code})
         write_dsm(terrain_out, grid, {"height_ellipsoid_m": terrain})
-    valid = np.isfinite(f["height"])
+    valid = np.isfinite(dsm.height)
     return {"outputs": [out, terrain_out], "dsm": out, "terrain": terrain_out, "pairs": len(done),
-            "failed": failed, "shape": list(grid.shape), "res": float(res),
+            "failed": failed, "choice": choice, **stats, "shape": list(grid.shape), "res": float(res),
             "cells_with_height": int(valid.sum()), "cells": int(valid.size),
             "cells_extrapolated": int((code == EXTRAPOLATED).sum()),
-            "median_spread_m": float(np.nanmedian(f["spread"])) if valid.any() else None}
+            "median_spread_m": float(np.nanmedian(dsm.spread)) if valid.any() else None}
 
 
 TASKS = {"dsm_pair": pair_dsm, "dsm_fuse": fuse_dsm}

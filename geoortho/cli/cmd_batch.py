@@ -24,7 +24,7 @@ class _JobGroup(click.Group):
 
 @click.group("batch", cls=_JobGroup)
 def command():
-    """Batch orthomosaic production from one job file: plan -> adjust -> orthos -> mosaic -> accuracy -> report,
+    """Batch orthomosaic production from one job file: plan -> adjust -> DSM -> orthos -> mosaic -> accuracy -> report,
     resumable, on Dask distributed (a loopback-only LocalCluster by default). See docs/batch.md.
 
     \b

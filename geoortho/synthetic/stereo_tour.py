@@ -95,26 +95,28 @@ def dsm_against_truth(height, grid, terrain, *, covered=None, margin_m: float = 
 
 
 def _scene_pairs(paths, registry, cfg):
-    """The scene's images, models and the DSM stage's auto-chosen pairs (from the footprints, as a batch plan)."""
+    """The scene's images, models, a batch plan of them and the DSM stage's auto pairs (``dsm.pairs: auto``: the
+    scene height from the tie points, as ``geoortho stereo`` without a DEM)."""
     from ..batch.plan import plan_models
-    from ..batch.stereo import choose_pairs
+    from ..batch.stereo import read_image, auto_pairs
     from ..dem import ConstantHeight
 
     images = [str(p) for p in paths["images"].values()]
     models = [registry.open_sensor(p) for p in images]
-    with __import__("rasterio").open(paths["dsm"]) as ds:
-        ground = float(np.nanmedian(ds.read(1)))
-    plan = plan_models(images, models, [None] * len(images), ConstantHeight(ground), crs=cfg.crs, res=cfg.gsd_m)
-    return images, models, plan, choose_pairs([im.footprint for im in plan.images])
+    pixels = [read_image(p) for p in images]
+    pairs, choice = auto_pairs(models, images=[d for d, _ in pixels])
+    plan = plan_models(images, models, [None] * len(images), ConstantHeight(choice["scene_height_m"]), crs=cfg.crs,
+                       res=cfg.gsd_m)
+    return images, models, plan, pairs
 
 
 def _make_dsm(images, plan, pairs, folder, res_m):
     """The DSM stage's own tasks, in this process: one DSM per pair, then their fusion."""
     from ..batch.schema import defaults
-    from ..batch.stereo import fuse_dsm, pair_dsm, pair_name
+    from ..batch.stereo import fuse_dsm, pair_dsm, pair_name, stage_options
 
     crs = plan.crs
-    options = {"res": res_m, "refine": True, "margin_px": defaults()["dsm"]["disparity_margin_px"]}
+    options = stage_options(defaults()["dsm"], res_m)
     done = []
     for i, j in pairs:
         out = folder / "pairs" / f"{pair_name(images[i], images[j])}.tif"
