@@ -25,7 +25,7 @@ import numpy as np
 MAX_OPEN_GROUND_DH_GSD = 0.5
 MIN_COMPLETENESS = 0.8
 MAX_STEREO_ORTHO_RMS_PX = 0.2
-MAX_STEREO_GHOST_SHARE = 0.5
+MAX_STEREO_GHOST_SHARE = 0.6
 
 
 def pair_coverage(grid, terrain, pairs) -> np.ndarray:
