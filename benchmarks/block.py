@@ -104,6 +104,7 @@ def run_geoortho(images, outdir: Path, extra, *, log_dir: Path, tag: str, rerun:
         runs.append({"tool": "geoortho" + (" (rerun, cached)" if k == 2 else ""), "wall_s": r["wall_s"],
                      "cpu_s": r["cpu_s"], "peak_rss_mb": r["peak_rss_mb"], "rms_px": rep["tie_points"]["after"]["rms_px"],
                      "registered": rep["images_count"], "observations": rep["tie_points"]["observations"],
+                     "pairs": len(rep.get("tie_point_pairs", [])),
                      "report_check_3d_m": ck.get("rmse_3d_m") if ck.get("n") else None,
                      **({"extract_s": tie.get("features_s"),
                          "match_s": sum(tie.get(k, 0.0) for k in ("pairs_s", "matching_s", "tracks_s", "refining_s")),
@@ -233,6 +234,7 @@ COLUMNS = (("tool", 28, lambda r, peer: r["tool"]), ("features s", 10, _num("ext
            ("matching s", 10, _num("match_s")), ("adjust/map s", 12, _num("map_s")), ("wall s", 7, _num("wall_s")),
            ("CPU s", 7, _num("cpu_s")), ("wall/peer", 9, _ratio("wall_s")), ("CPU/peer", 8, _ratio("cpu_s")),
            ("peak MB", 7, _num("peak_rss_mb", 0)), ("RMS px", 6, _num("rms_px", 3)),
+           ("pairs", 6, lambda r, peer: str(r.get("pairs", ""))),
            ("images", 6, lambda r, peer: str(r.get("registered", ""))), ("check H m", 9, _num("check_h_m", 3)),
            ("check V m", 9, _num("check_v_m", 3)))
 
@@ -249,6 +251,13 @@ def table(rows) -> list:
         lines.append("  " + " ".join(f"{f(r, peer):>{w}}" if i else f"{f(r, peer):<{w}}"
                                      for i, (_, w, f) in enumerate(COLUMNS)))
     return lines
+
+
+def alignment_lines(rows) -> list:
+    """COLMAP's check points by either alignment: the GPS priors (the table's) and its triangulated GCPs."""
+    return [f"  {r['tool']}: aligned by the GPS priors (the table; its camera centres {r['align_gps_rms_m']:.3f} m RMS "
+            f"from them), or by its {r['align_gcps']} triangulated GCPs: check H {r['check_gcp_h_m']:.3f} m, "
+            f"V {r['check_gcp_v_m']:.3f} m" for r in rows if r.get("check_gcp_n")]
 
 
 def scaling_table(sizes, scenes, rerun=False) -> list:
@@ -307,8 +316,24 @@ def measure(name, images, extra, args, work, log_dir, *, colmap_matchers, max_fe
     load = os.getloadavg()
     print(f"{name}: {len(images)} images (load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}, "
           f"{len(os.sched_getaffinity(0))} cores)", flush=True)
-    print("\n".join(table(rows)), flush=True)
+    print("\n".join(table(rows) + alignment_lines(rows)), flush=True)
     return rows
+
+
+def print_tables(paths) -> None:
+    """The tables of ``--json`` files of earlier runs, and the synthetic sizes' scaling over all of them."""
+    scenes = {}
+    for path in paths:
+        d = json.loads(Path(path).read_text())
+        load = d.pop("load", None)
+        for name, rows in d.items():
+            if name != "solver":
+                scenes[name] = rows
+                print(f"{name} ({path}; load average at its end {' '.join(f'{v:.1f}' for v in load or [])})")
+                print("\n".join(table(rows) + alignment_lines(rows)))
+    sizes = sorted(int(k.split("-")[1]) for k in scenes if k.startswith("synthetic-"))
+    if len(sizes) >= 2:
+        print("\n".join(scaling_table(sizes, [scenes[f"synthetic-{n}"] for n in sizes])))
 
 
 def _colmap_python() -> str:
@@ -351,6 +376,9 @@ def main(argv=None):
     ap.add_argument("--smoke", action="store_true", help="6 Toledo images and a 12-image synthetic block, quickly")
     ap.add_argument("--workdir", default="/tmp/geoortho-block-bench")
     ap.add_argument("--json", dest="json_path", default=None, help="also write the figures here")
+    ap.add_argument("--tables", default="", metavar="JSON[,JSON]",
+                    help="run nothing: print the tables of earlier runs' --json files (runs of different sizes started "
+                         "together: the synthetic sizes of all of them, and the exponents over them)")
     ap.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.all:
@@ -358,6 +386,8 @@ def main(argv=None):
         args.synthetic = args.synthetic or "50,100,200,400"
     if args.worker:
         return solver_worker(*args.worker[1:])
+    if args.tables:
+        return print_tables(args.tables.split(","))
     work = Path(args.workdir)
     log_dir = work / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
