@@ -73,18 +73,27 @@ HOT static void cost_rows(const uint64_t *cl, const uint8_t *okl, const uint64_t
         for (Py_ssize_t x = 0; x < cols; x++) {
             Py_ssize_t p = y * cols + x;
             uint8_t *o = out + p * ndv;
-            memset(o, cmax, (size_t)nd);
-            memset(o + nd, 0, (size_t)(ndv - nd));
-            if (!okl[p])
-                continue;
-            uint64_t v = cl[p];
+            for (Py_ssize_t k = nd; k < ndv; k++)
+                o[k] = 0;
             /* the disparities whose right pixel is inside: x - dmin - k in [0, cols) */
             Py_ssize_t k0 = x - dmin - (cols - 1) > 0 ? x - dmin - (cols - 1) : 0;
             Py_ssize_t k1 = x - dmin + 1 < nd ? x - dmin + 1 : nd;
+            if (!okl[p] || k1 <= k0) {
+                for (Py_ssize_t k = 0; k < nd; k++)
+                    o[k] = (uint8_t)cmax;
+                continue;
+            }
+            for (Py_ssize_t k = 0; k < k0; k++)
+                o[k] = (uint8_t)cmax;
+            for (Py_ssize_t k = k1; k < nd; k++)
+                o[k] = (uint8_t)cmax;
+            uint64_t v = cl[p];
             const uint64_t *r = cr + y * cols + x - dmin;
             const uint8_t *rk = okr + y * cols + x - dmin;
-            for (Py_ssize_t k = k0; k < k1; k++)
-                o[k] = rk[-k] ? (uint8_t)__builtin_popcountll(v ^ r[-k]) : (uint8_t)cmax;
+            for (Py_ssize_t k = k0; k < k1; k++) {
+                uint8_t h = (uint8_t)__builtin_popcountll(v ^ r[-k]);
+                o[k] = rk[-k] ? h : (uint8_t)cmax;
+            }
         }
 }
 
