@@ -132,7 +132,9 @@ def test_dry_run_prints_the_plan(scene, tmp_path, capsys):
     d = json.loads(r.stdout)
     assert d["plan"]["images"] == 4 and d["plan"]["res"] == pytest.approx(scene[0].config.gsd_m)
     stages = [t["stage"] for t in d["tasks"]]
-    assert stages.count("ortho") == 4 and stages.count("seams") == 1 and stages.count("mosaic") >= 2
+    names = [t["name"] for t in d["tasks"] if t["stage"] == "seams"]
+    assert stages.count("ortho") == 4 and names[0] == "seams" and stages.count("mosaic") >= 3
+    assert names[1:] and all(n.startswith("refine-") for n in names[1:]), names  # the seams' refinement parts
     assert d["tasks"][-1]["name"] == "orthomosaic" and d["tasks"][-1]["stage"] == "mosaic"
     rows, cols = d["plan"]["mosaic_shape"]
     assert 100 < rows < 5000 and 100 < cols < 5000
@@ -158,8 +160,8 @@ def test_whole_job_products(finished, scene):
 
     p, out, result, events = finished
     stages = [k.split("-")[0] for k in result.ran]
-    assert (stages.count("adjust"), stages.count("ortho"), stages.count("seams"), stages.count("accuracy")) \
-        == (1, 4, 1, 1) and stages.count("mosaic") >= 2 and not result.cached
+    assert (stages.count("adjust"), stages.count("ortho"), stages.count("accuracy")) == (1, 4, 1) \
+        and stages.count("seams") >= 2 and stages.count("mosaic") >= 3 and not result.cached
     mosaic = out / "orthomosaic" / "orthomosaic.tif"
     valid, errors, _ = cog_validate(str(mosaic))
     assert valid, errors
@@ -254,6 +256,18 @@ def test_the_default_cluster_listens_on_loopback_only():
             ports |= _listening(pid)
         assert len(ports) >= 5, ports  # scheduler + its HTTP server + 2 workers + 2 nannies (+ worker HTTP)
         assert {ip for ip, _ in ports} == {"127.0.0.1"}, ports
+
+
+def test_the_default_cluster_keeps_its_scratch_files_in_a_folder_removed_at_exit(tmp_path):
+    """The scheduler's and workers' scratch (Dask's dask-scratch-space) in the job's folder, gone with the cluster."""
+    from geoortho.batch.cluster import client_for
+
+    scratch = tmp_path / "work" / "dask"
+    with client_for(None, workers=1, scratch=str(scratch)) as c:
+        dirs = c.run(lambda dask_worker: dask_worker.local_directory)
+        assert all(str(d).startswith(str(scratch)) for d in dirs.values()), dirs
+        assert any(scratch.iterdir())
+    assert not scratch.exists()
 
 
 def _free_port() -> int:

@@ -29,8 +29,9 @@ def scene(tmp_path_factory):
     return sc, write_scene(sc, out / "scene")
 
 
-#: small tiles and a small seam grid, so the mosaic has several tile blocks and its seams are refined
-MOSAIC = {"blend": "feather", "tile_size": 96, "max_seam_pixels": 30000}
+#: small tiles, a small seam grid and small refinement blocks, so the mosaic has several tile blocks and its seams
+#: are refined in several tasks
+MOSAIC = {"blend": "feather", "tile_size": 96, "max_seam_pixels": 30000, "seam_block": 128}
 
 
 def _job(scene, folder: Path, **over) -> Path:
@@ -91,14 +92,16 @@ def test_tiled_mosaic_equals_the_single_process_mosaic(finished, tmp_path):
     from geoortho.mosaic.engine import MosaicConfig
 
     p, out, result, events, _ = finished
-    stages = [e["stage"] for e in events if e["event"] == "task_finished"]
-    assert stages.count("seams") == 1 and stages.count("mosaic") >= 4, stages
-    seams = next(r for k, r in result.results.items() if k.startswith("seams-"))
-    assert seams["seam_factor"] > 1 and seams["labels"], seams  # the refined path
+    names = [e["name"] for e in events if e["event"] == "task_finished"]
+    assert names.count("seams") == 1 and sum(n.startswith("tiles-") for n in names) >= 4, names
+    assert sum(n.startswith("refine-") for n in names) >= 2, names
+    seams = next(r for k, r in result.results.items() if k.startswith("seams-seams"))
+    assert seams["seam_factor"] > 1 and len(seams["refine"]) >= 2, seams  # the refined path, in several blocks
     orthos = sorted((out / "orthophotos").glob("*.tif"))
     ref = tmp_path / "ref.tif"
     r = mosaic(orthos, ref, blend="feather", dsm=load_job(p).settings["terrain"]["dsm"],
-               config=MosaicConfig(tile_size=MOSAIC["tile_size"], max_seam_pixels=MOSAIC["max_seam_pixels"]))
+               config=MosaicConfig(tile_size=MOSAIC["tile_size"], max_seam_pixels=MOSAIC["max_seam_pixels"],
+                                   seam_block=MOSAIC["seam_block"]))
     made = out / "orthomosaic" / "orthomosaic.tif"
     assert cog_validate(str(made))[0]
     _same_raster(made, ref)
@@ -141,3 +144,46 @@ def test_a_changed_blend_reruns_the_tiles_not_the_seams(finished):
     assert stages == {"mosaic"}, stages
     n_tiles = sum(1 for k in [*result.ran, *result.cached] if k.startswith("mosaic-tiles"))
     assert len(changed.ran) == n_tiles + 1
+
+
+def test_the_refine_tasks_labels_are_the_single_process_refinement(finished):
+    """The seams refined in parts (one task per share of blocks) read back as geoortho mosaic's label raster."""
+    from geoortho.batch.tiles import BlockLabels, _env, load_plan, mosaic_config
+    from geoortho.mosaic import runner
+    from geoortho.mosaic.inputs import open_orthos
+
+    p, out, result, _, _ = finished
+    refined = [b for k, r in result.results.items() if k.startswith("seams-refine_") for b in r["blocks"]]
+    seams = next(r for k, r in result.results.items() if k.startswith("seams-seams"))
+    assert len(refined) == len(seams["refine"]) >= 2
+    config = mosaic_config(MOSAIC)
+    with _env():
+        plan, oset, _ = load_plan(seams["plan"], render=False)
+        parts = BlockLabels(plan.upsampled, refined).read(0, 0, *oset.grid.shape)
+        with open_orthos(sorted((out / "orthophotos").glob("*.tif"))) as ref_set:
+            store = runner.refine_seams(ref_set, plan, config, out / "ref.tif")
+            try:
+                whole = store.read(0, 0, *oset.grid.shape)
+            finally:
+                store.close()
+                Path(store.path).unlink()
+    np.testing.assert_array_equal(parts, whole)
+    assert (parts != plan.upsampled(0, 0, *oset.grid.shape)).any()  # refined, not the coarse labels
+
+
+def test_a_job_stopped_midway_through_the_seams_refines_only_the_rest(scene, tmp_path):
+    p = _job(scene, tmp_path)
+    seen = []
+
+    def stop_after_one_refine(e):
+        if e["event"] == "task_finished" and e["name"].startswith("refine-"):
+            seen.append(e["key"])
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        run(load_job(p), tmp_path / "out", progress=stop_after_one_refine)
+    result = run(load_job(p), tmp_path / "out", resume=True)
+    refined = [k for k in result.ran if k.startswith("seams-refine_")]
+    assert seen[0] in result.cached and seen[0] not in result.ran and refined, (seen, refined)
+    assert not [k for k in result.ran if k.startswith(("ortho-", "seams-seams"))]
+    assert not (tmp_path / "out" / "work").exists()  # the cluster's scratch folder removed with the cluster

@@ -38,8 +38,27 @@ def security_from(settings: dict):
 
 
 @contextlib.contextmanager
-def client_for(scheduler: str | None, *, workers: int | None = None, security=None):
-    """A Dask client: to ``scheduler`` when given, else to a new loopback-only LocalCluster (closed on exit)."""
+def scratch_directory(path: str | None = None):
+    """The LocalCluster's scratch folder (Dask's ``temporary-directory``: the scheduler's and workers' spill and
+    lock files): ``path`` (created) or a new temporary folder; removed with all it holds on exit, so no
+    ``dask-scratch-space/scheduler-*`` folder outlives the job (after kill -9, a resume reuses ``path``)."""
+    import shutil
+    import tempfile
+
+    if path is None:
+        path = tempfile.mkdtemp(prefix="geoortho-dask-")
+    else:
+        os.makedirs(path, exist_ok=True)
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def client_for(scheduler: str | None, *, workers: int | None = None, security=None, scratch: str | None = None):
+    """A Dask client: to ``scheduler`` when given, else to a new loopback-only LocalCluster (closed on exit) whose
+    scratch files go to ``scratch`` (default a temporary folder), removed on exit."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -58,15 +77,17 @@ def client_for(scheduler: str | None, *, workers: int | None = None, security=No
         return
     n = workers or default_workers()
     env = worker_environment(1)
-    with dask.config.set({"distributed.worker.daemon": False,  # tasks may start their own process pools
-                          "distributed.nanny.pre-spawn-environ": env,
-                          "distributed.admin.system-monitor.gil.enabled": False,
-                          "distributed.logging.distributed": "error"}):
+    with scratch_directory(scratch) as tmp, dask.config.set({
+            "temporary-directory": tmp,
+            "distributed.worker.daemon": False,  # tasks may start their own process pools
+            "distributed.nanny.pre-spawn-environ": env,
+            "distributed.admin.system-monitor.gil.enabled": False,
+            "distributed.logging.distributed": "error"}):
         # the scheduler's HTTP server (the dashboard where bokeh is installed, else /health and metrics) on a free
         # loopback port, never a fixed one another cluster may hold
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address="127.0.0.1:0", protocol="tcp://", silence_logs=50,
-                               worker_dashboard_address="127.0.0.1:0")
+                               worker_dashboard_address="127.0.0.1:0", local_directory=tmp)
         try:
             client = Client(cluster)
             try:

@@ -78,9 +78,11 @@ def run(job, outdir=None, *, scheduler=None, workers=None, resume=False, rerun_f
                            {"tasks": [{"stage": t.stage, "name": t.name, "key": t.key, "deps": list(t.deps)}
                                       for t in tasks]})
     sched = scheduler or cl["scheduler"]
+    scratch = os.path.join(out["root"], "work", "dask")  # the LocalCluster's, removed at exit
+    created = [d for d in (out["root"], os.path.dirname(scratch)) if not os.path.exists(d)]
     ctx = _borrowed(client) if client is not None else client_for(
-        sched, workers=workers or cl["workers"] or default_workers(), security=security_from(cl))
-    with ctx as c:
+        sched, workers=workers or cl["workers"] or default_workers(), security=security_from(cl), scratch=scratch)
+    with _tidy(created), ctx as c:
         _warm_up(c)  # the workers import the engines and load the plugins while this process plans
         plan = make_plan(job)
         tasks = build_graph(job, plan, outdir, **graph)
@@ -99,6 +101,24 @@ def run(job, outdir=None, *, scheduler=None, workers=None, resume=False, rerun_f
     emit({"event": "job_finished", "seconds": round(seconds["total"], 3), "outputs": outputs,
           "ran": len(ran), "cached": len(cached)})
     return BatchResult(out["root"], plan.describe(), results, ran, cached, seconds, outputs)
+
+
+class _tidy:
+    """On exit, the folders in ``created`` (made for the cluster's scratch) removed again when empty, last first."""
+
+    def __init__(self, created):
+        self.created = created
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for d in reversed(self.created):
+            try:
+                os.rmdir(d)
+            except OSError:
+                pass
+        return False
 
 
 def _start(job, plan, tasks, out, emit) -> Journal:

@@ -1,6 +1,6 @@
 """The batch job as a graph of tasks: plan -> adjust (optional) -> DSM (optional: stereo pairs, their fusion; see
-:mod:`geoortho.batch.stereo`) -> ortho per image -> seams -> mosaic (tile blocks, then their assembly) -> accuracy ->
-report.
+:mod:`geoortho.batch.stereo`) -> ortho per image -> seams (the plan, then its refinement in parts) -> mosaic (tile
+blocks and the seam measures, then their assembly) -> accuracy -> report.
 
 Each :class:`Task` names a function of :mod:`geoortho.batch.tasks`, its keyword arguments (paths and small values),
 the tasks it waits for, and its key (:func:`geoortho.batch.journal.task_key`). The plan is made in the client
@@ -29,6 +29,8 @@ class Task:
     threads: int | None = None
     #: scratch for the tasks after it (the mosaic's tile blocks): not redone for a finished job whose scratch is gone
     intermediate: bool = False
+    #: its result stands for its stage in the report (not the seams' refine parts nor the seam measures)
+    summary: bool = True
 
 
 def layout(outdir) -> dict:
@@ -97,20 +99,21 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
 
 
 #: The mosaic options the seams depend on (the blend and the tile size are the tiles' alone).
-SEAM_KEYS = ("balance", "seams", "max_seam_pixels", "quality_layers")
+SEAM_KEYS = ("balance", "seams", "max_seam_pixels", "quality_layers", "seam_block")
 
 
 def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, version: str, cores: int,
                   dsm=None) -> str:
-    """The seams task, the tile-block tasks and the assembly task; returns the assembly's key.
+    """The seams task, its refine tasks, the tile-block tasks, the seam measures and the assembly task; returns the
+    assembly's key.
 
-    The number of tile blocks is fixed here from the planned mosaic size (each block task takes its share of the
-    render tiles of the mosaic grid the seams task finds, and blocks beyond them are empty: the plan's footprints,
-    on the terrain before any adjustment, may be larger than the orthos); the blend is an option of the tiles, not
-    of the seams.
+    The numbers of refine and tile tasks are fixed here from the planned mosaic size (each task takes its share of
+    the refinement blocks and render tiles the seams task finds on the mosaic grid, and tasks beyond them have
+    nothing to do: the plan's footprints, on the terrain before any adjustment, may be larger than the orthos); the
+    blend is an option of the tiles, not of the seams.
     """
     from ..mosaic.engine import render_tiles
-    from .tiles import MAX_TILE_TASKS
+    from .tiles import MAX_REFINE_TASKS, MAX_TILE_TASKS
 
     m = s["mosaic"]
     work = os.path.join(os.path.dirname(out["mosaic"]), "work")
@@ -118,17 +121,33 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
     seams_key = task_key("seams", "seams", options=kw, inputs=[s["terrain"]["dsm"]], deps=ortho_keys,
                          version=version)
     tasks.append(Task(seams_key, "seams", "seams", "seams", kw, tuple(ortho_keys), threads=cores))
-    n = max(1, min(MAX_TILE_TASKS, len(render_tiles(plan.shape_of(plan.bounds), int(m["tile_size"])))))
+    rows, cols = plan.shape_of(plan.bounds)
+    sb = int(m["seam_block"])
+    n = max(1, min(MAX_REFINE_TASKS, -(-rows // sb) * -(-cols // sb)))
+    refine_keys = []
+    for k in range(n):
+        name = f"refine-{k:03d}-of-{n:03d}"
+        kw = dict(workdir=work, name=name, part=k, parts=n, options={o: m[o] for o in SEAM_KEYS})
+        key = task_key("seams", name, options=kw, deps=[seams_key], version=version)
+        tasks.append(Task(key, "seams", name, "refine", kw, (seams_key,), threads=1, summary=False))
+        refine_keys.append(key)
+    n = max(1, min(MAX_TILE_TASKS, len(render_tiles((rows, cols), int(m["tile_size"])))))
     tile_keys = []
     for k in range(n):
         name = f"tiles-{k:03d}-of-{n:03d}"
         kw = dict(workdir=work, name=name, block=k, blocks=n, options=m)
-        key = task_key("mosaic", name, options=kw, deps=[seams_key], version=version)
-        tasks.append(Task(key, "mosaic", name, "tiles", kw, (seams_key,), threads=1, intermediate=True))
+        key = task_key("mosaic", name, options=kw, deps=[seams_key, *refine_keys], version=version)
+        tasks.append(Task(key, "mosaic", name, "tiles", kw, (seams_key, *refine_keys), threads=1,
+                          intermediate=True))
         tile_keys.append(key)
+    kw = dict(options={k: m[k] for k in SEAM_KEYS})
+    measures_key = task_key("mosaic", "seam-measures", options=kw, deps=[seams_key], version=version)
+    tasks.append(Task(measures_key, "mosaic", "seam-measures", "measures", kw, (seams_key,), threads=1,
+                      summary=False))
     kw = dict(out=out["mosaic"], options=m)
-    key = task_key("mosaic", "orthomosaic", options=kw, deps=[seams_key, *tile_keys], version=version)
-    tasks.append(Task(key, "mosaic", "orthomosaic", "assemble", kw, (seams_key, *tile_keys), threads=cores))
+    deps = (seams_key, measures_key, *tile_keys)
+    key = task_key("mosaic", "orthomosaic", options=kw, deps=list(deps), version=version)
+    tasks.append(Task(key, "mosaic", "orthomosaic", "assemble", kw, deps, threads=cores))
     return key
 
 

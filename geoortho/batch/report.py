@@ -183,7 +183,7 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
     by_stage: dict = {}
     for t in tasks:
         r = results.get(t.key)
-        if r is not None and t.stage != "ortho" and not t.intermediate:
+        if r is not None and t.stage != "ortho" and not t.intermediate and t.summary:
             by_stage[t.stage] = r
     orthos = {t.name: results[t.key]["path"] for t in tasks if t.stage == "ortho" and t.key in results}
     rasters = dict(orthos)

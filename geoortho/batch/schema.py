@@ -131,6 +131,10 @@ SCHEMA: dict = {
             "max_seam_pixels": _key({"type": "integer", "minimum": 1024}, 4_000_000,
                                     "Size cap of the seam grid (memory of the seams task); above it the seams are "
                                     "found on a decimated grid and refined at full resolution block by block."),
+            "seam_block": _key({"type": "integer", "minimum": 64}, 1024,
+                               "Side (mosaic pixels) of the blocks in which seams found on a decimated seam grid "
+                               "are refined, each block a Dask task (geoortho mosaic's seam_block: the same "
+                               "value gives the same mosaic)."),
         }),
         "accuracy": _obj("ASPRS accuracy of the product at the check points.", {
             "enabled": _key({"type": "boolean"}, True, "Assess when check points are given."),

@@ -186,8 +186,8 @@ def _mosaic_task(name):
     return run
 
 
-TASKS = {"adjust": adjust, "ortho": ortho, "seams": _mosaic_task("seams"), "tiles": _mosaic_task("tiles"),
-         "assemble": _mosaic_task("assemble"), "accuracy": accuracy}
+TASKS = {"adjust": adjust, "ortho": ortho, "accuracy": accuracy,
+         **{name: _mosaic_task(name) for name in ("seams", "refine", "tiles", "measures", "assemble")}}
 
 
 def _dsm_task(name):

@@ -1,18 +1,22 @@
-"""The mosaic as Dask tasks: the seams once, each block of render tiles its own task, then the assembly.
+"""The mosaic as Dask tasks: the seams' plan, their refinement in parts, tile blocks, the seam measures, the assembly.
 
-- **seams** (one task): :func:`geoortho.mosaic.engine.plan` (balance and seams on the seam grid) and, when the seam
-  grid is decimated, the full-resolution refinement of the seams (:mod:`geoortho.mosaic.refine`) into a label
-  raster. The plan is saved (a pickle) beside it, with where every ortho lies on the mosaic grid.
+- **seams** (one task): :func:`geoortho.mosaic.engine.plan` (balance and seams on the seam grid), saved (a pickle)
+  with where every ortho lies on the mosaic grid, and, when the seam grid is decimated, the refinement blocks
+  (:func:`geoortho.mosaic.refine.blocks`, ``seam_block`` pixels) that a coarse seam crosses.
+- **refine** (several tasks, stage seams): each refines its share of those blocks at full resolution
+  (:func:`geoortho.mosaic.refine.refine_block`, given the plan: blocks are independent) into one ``.npy`` of labels
+  per block; :class:`BlockLabels` reads them back by window, as ``geoortho mosaic`` reads its label raster.
 - **tiles** (one task per block of render tiles): the tiles of :func:`geoortho.mosaic.engine.render_tiles`, each
-  rendered by :func:`geoortho.mosaic.runner.tile_products` into a ``.npy`` file; a worker keeps the plan and the
+  rendered by :func:`geoortho.mosaic.runner.tile_products` into a ``.npz`` file; a worker keeps the plan and the
   orthos it has opened for its next tile task, and opens only the orthos its tiles meet.
+- **measures** (one task, beside the tiles): the seams' geometric mismatch.
 - **assemble** (one task): the tiles written in order into the mosaic COG and its index by the mosaic's own writer
   (:func:`geoortho.mosaic.runner._render` with ``rendered=``), the seamlines, and the quality figures, replaced
   together as ``geoortho mosaic`` replaces them.
 
-The tiles and the seam labels are the ones ``geoortho mosaic`` renders in one process, so the mosaic is the same
-(tested); a resume after kill -9 renders again only the tile blocks that had not finished. The scratch folder
-(``orthomosaic/work/``) is removed once the job has finished.
+The tiles and the seam labels are the ones ``geoortho mosaic`` renders in one process with the same ``seam_block``,
+so the mosaic is the same (tested); a resume after kill -9 refines and renders again only the blocks that had not
+finished. The tile files are removed once the job has finished.
 """
 
 from __future__ import annotations
@@ -20,16 +24,17 @@ from __future__ import annotations
 import dataclasses
 import os
 import pickle
-import threading
 
 import numpy as np
 
 #: Most tile tasks per mosaic (blocks of several tiles above it: a task's overhead stays small next to its work).
 MAX_TILE_TASKS = 256
+#: Most refine tasks per mosaic (each refines every n-th refinement block).
+MAX_REFINE_TASKS = 64
 
 
 #: The job's mosaic options that are :class:`~geoortho.mosaic.engine.MosaicConfig` fields (the others keep theirs).
-CONFIG_KEYS = ("blend", "balance", "seams", "tile_size", "max_seam_pixels")
+CONFIG_KEYS = ("blend", "balance", "seams", "tile_size", "max_seam_pixels", "seam_block")
 
 
 def mosaic_config(options: dict, threads=None):
@@ -79,54 +84,42 @@ def reopen(layout: dict):
     return OrthoSet(sources, layout["grid"], layout["dtype"], layout["nodata"])
 
 
-class LabelReader:
-    """Full-resolution seam labels from the seams task's label raster (``label + 1``; one handle per thread)."""
+class BlockLabels:
+    """Full-resolution seam labels from the refine tasks' blocks (``.npy`` files of int32 labels, -1 outside), the
+    seam grid's upsampled labels elsewhere: what :class:`geoortho.mosaic.refine.LabelRaster` holds after
+    ``geoortho mosaic``'s refinement, read by window."""
 
-    def __init__(self, path: str):
-        self.path = path
-        self._local = threading.local()
+    def __init__(self, upsampled, blocks):
+        self.upsampled = upsampled
+        self.blocks = [(int(r), int(c), int(h), int(w), path) for (r, c, h, w), path in blocks]
 
     def read(self, r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
-        import rasterio
-        from rasterio.windows import Window
-
-        ds = getattr(self._local, "ds", None)
-        if ds is None:
-            ds = self._local.ds = rasterio.open(self.path)
-        return ds.read(1, window=Window(c0, r0, c1 - c0, r1 - r0)).astype(np.int32) - 1
+        out = self.upsampled(r0, c0, r1, c1)
+        for r, c, h, w, path in self.blocks:
+            a0, b0, a1, b1 = max(r0, r), max(c0, c), min(r1, r + h), min(c1, c + w)
+            if a1 > a0 and b1 > b0:
+                block = np.load(path, mmap_mode="r")
+                out[a0 - r0:a1 - r0, b0 - c0:b1 - c0] = block[a0 - r:a1 - r, b0 - c:b1 - c]
+        return out
 
     def close(self):
-        ds = getattr(self._local, "ds", None)
-        if ds is not None:
-            ds.close()
-        self._local = threading.local()
+        pass
 
 
-def _refine_labels(oset, p, config, path: str, threads: int) -> str:
-    """The seams refined at full resolution block by block, into the label raster ``path`` (atomically)."""
-    from ..atomic import atomic_output
-    from ..mosaic import refine
-    from ..mosaic.parallel import ordered_map
-
-    with atomic_output(path, suffix=".tif") as tmp:
-        store = refine.LabelRaster(tmp, oset.grid)
-        try:
-            todo = refine.blocks(p, config.seam_block)
-            for b, labels in zip(todo, ordered_map(lambda b: refine.refine_block(oset, p, config, b), todo,
-                                                   threads)):
-                store.write(b[0], b[1], labels)
-        finally:
-            store.finish()
-    return path
+def refine_share(blocks: list, part: int, parts: int) -> list:
+    """Part ``part`` of ``parts`` of the refinement blocks that a coarse seam crosses (every ``parts``-th: the
+    blocks of a row of the mosaic go to different tasks)."""
+    return blocks[part::max(1, parts)]
 
 
 def seams(*, workdir, dsm, options, threads=None, deps=()):
-    """Balance and seams of every ortho (the results of the ortho tasks, in order): the plan file and labels."""
+    """Balance and seams of every ortho on the seam grid (the results of the ortho tasks, in order): the plan file,
+    and the blocks a coarse seam crosses, which the refine tasks refine at full resolution when the seam grid is
+    decimated."""
     from ..atomic import atomic_output
-    from ..mosaic import engine
+    from ..mosaic import engine, refine
     from ..mosaic.inputs import open_orthos
-    from ..mosaic.parallel import n_workers, return_freed_memory
-
+    from ..mosaic.parallel import return_freed_memory
     from ..mosaic.visible import open_quality
 
     orthos = [d["path"] for d in deps if d.get("path")]
@@ -135,17 +128,38 @@ def seams(*, workdir, dsm, options, threads=None, deps=()):
     return_freed_memory()
     with _env(), open_orthos(orthos) as oset, open_quality(oset, options.get("quality_layers", "auto")) as qset:
         p = engine.plan(oset, config, dsm=dsm, quality=qset)
-        labels = None
+        todo = []
         if p.factor > 1 and config.seams == "cut" and len(oset.sources) > 1:
-            labels = _refine_labels(oset, p, config, os.path.join(workdir, "labels.tif"), n_workers(threads))
+            todo = [list(b[:4]) for b in refine.blocks(p, config.seam_block) if b[4]]
         plan_path = os.path.join(workdir, "plan.pickle")
         quality = qset.paths if qset else None
         with atomic_output(plan_path) as tmp, open(tmp, "wb") as f:
-            pickle.dump({"plan": p, "layout": _layout(oset), "labels": labels, "quality": quality}, f,
+            pickle.dump({"plan": p, "layout": _layout(oset), "quality": quality}, f,
                         protocol=pickle.HIGHEST_PROTOCOL)
         shape = list(oset.grid.shape)
-    return {"outputs": [plan_path] + ([labels] if labels else []), "plan": plan_path, "labels": labels,
-            "shape": shape, "seam_factor": p.factor, "quality_layers": quality or [None] * len(orthos)}
+    return {"outputs": [plan_path], "plan": plan_path, "refine": todo, "shape": shape, "seam_factor": p.factor,
+            "quality_layers": quality or [None] * len(orthos)}
+
+
+def refine(*, workdir, name, part, parts, options, threads=None, deps=()):
+    """Part ``part`` of ``parts`` of the seams' full-resolution refinement (:func:`geoortho.mosaic.refine.refine_block`
+    of each of its blocks, given the seams task's plan), one ``.npy`` file of labels per block."""
+    from ..atomic import atomic_output
+    from ..mosaic.refine import refine_block
+
+    config = mosaic_config(options, threads)
+    mine = refine_share(deps[0]["refine"], part, parts)
+    paths = []
+    with _env():
+        p, oset, _ = load_plan(deps[0]["plan"])
+        p = dataclasses.replace(p, store=None)  # from the coarse labels only
+        for r, c, h, w in mine:
+            labels = refine_block(oset, p, config, (r, c, h, w, True)).astype(np.int32)
+            path = os.path.join(workdir, f"labels-{r}-{c}-{h}-{w}.npy")
+            with atomic_output(path, suffix=".npy") as tmp:
+                np.save(tmp, labels)
+            paths.append(path)
+    return {"outputs": paths, "blocks": [[list(b), q] for b, q in zip(mine, paths)]}
 
 
 _cache = {"key": None, "value": None}
@@ -163,8 +177,6 @@ def load_plan(path: str, *, render: bool = True):
     p = saved["plan"]
     if render:  # the seam grid's pixels are for the quality figures only
         p = dataclasses.replace(p, layers=[dataclasses.replace(ly, data=None, features=None) for ly in p.layers])
-    if saved["labels"]:
-        p.store = LabelReader(saved["labels"])
     oset = reopen(saved["layout"])
     value = (p, oset, _quality(oset, saved.get("quality")))
     if render:
@@ -195,7 +207,8 @@ def _quality(oset, paths):
 
 
 def tiles(*, workdir, name, block, blocks, options, threads=None, deps=()):
-    """Render block ``block`` of ``blocks`` of the mosaic's render tiles into ``workdir/<name>.npz``."""
+    """Render block ``block`` of ``blocks`` of the mosaic's render tiles into ``workdir/<name>.npz`` (``deps``: the
+    seams task's result, then the refine tasks')."""
     from ..atomic import atomic_output
     from ..mosaic.runner import tile_products
 
@@ -204,6 +217,8 @@ def tiles(*, workdir, name, block, blocks, options, threads=None, deps=()):
     arrays = {}
     with _env():
         p, oset, qset = load_plan(deps[0]["plan"])
+        refined = [b for d in deps[1:] for b in d["blocks"]]
+        p = dataclasses.replace(p, store=BlockLabels(p.upsampled, refined) if refined else None)
         for k, t in enumerate(mine):
             data, mask, index, counts = tile_products(oset, p, t, config.blend_options, qset)
             arrays.update({f"data{k}": data, f"mask{k}": mask, f"index{k}": index, f"counts{k}": np.array(counts)})
@@ -221,11 +236,22 @@ def _rendered(paths):
                 yield z[f"data{k}"], z[f"mask{k}"], z[f"index{k}"], tuple(int(v) for v in z[f"counts{k}"])
 
 
+def measures(*, options, threads=None, deps=()):
+    """The seams' geometric mismatch (:func:`geoortho.mosaic.runner._mismatch`: the orthos on either side of each
+    seam matched), from the seams task's plan alone: a task beside the tiles, not after them."""
+    from ..mosaic.runner import _mismatch
+
+    with _env():
+        p, oset, _ = load_plan(deps[0]["plan"])
+        return {"outputs": [], "seam_mismatch_m": _mismatch(oset, p)}
+
+
 def assemble(*, out, options, threads=None, deps=()):
-    """The mosaic COG, its index and seamlines from the seams task and the tile blocks (``deps``, in order)."""
+    """The mosaic COG, its index and seamlines from the seams task, the seam measures and the tile blocks
+    (``deps``, in that order)."""
     from ..atomic import output_set
     from ..mosaic.quality import sole_source
-    from ..mosaic.runner import MosaicResult, _mismatch, _output_paths, _preference, _render, _visibility
+    from ..mosaic.runner import MosaicResult, _output_paths, _preference, _render, _visibility
     from ..mosaic.vector import polygons_from_labels, write_seamlines
 
     config = mosaic_config(options, threads)
@@ -237,14 +263,14 @@ def assemble(*, out, options, threads=None, deps=()):
             paths = [s.path for s in oset.sources]
             with output_set():
                 unseen = _render(oset, p, config, output, index_path, workers=threads or 1, qset=qset,
-                                 rendered=_rendered([d["path"] for d in deps[1:]]))
+                                 rendered=_rendered([d["path"] for d in deps[2:]]))
                 write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform),
                                 oset.grid.crs, paths)
             result = MosaicResult(output, index_path, seamlines_path, oset.grid.shape, p.factor,
                                   p.correction.gain, p.correction.offset, seen_by_no_image=unseen,
                                   quality_layers=deps[0].get("quality_layers") or [None] * len(paths))
             result.sole_source = sole_source(p.labels, p.layers, paths, _preference(config, None, qset))
-            result.mismatch = _mismatch(oset, p)
+            result.mismatch = deps[1]["seam_mismatch_m"]
             result.visibility = _visibility(output, p)
         finally:
             close(loaded)
@@ -253,17 +279,20 @@ def assemble(*, out, options, threads=None, deps=()):
 
 
 def in_one_process(*, out, dsm, options, threads=None, deps=()):
-    """The seams, every tile block and the assembly, one after the other in this process (the tasks a job runs
-    on its cluster); the tile files are removed once the mosaic is in place. Returns the assembly's result."""
+    """The seams, their refinement, every tile block, the seam measures and the assembly, one after the other in
+    this process (the tasks a job runs on its cluster); the tile files are removed once the mosaic is in place.
+    Returns the assembly's result."""
     from ..mosaic.engine import render_tiles
 
     workdir = os.path.join(os.path.dirname(os.path.abspath(out)), "work")
     s = seams(workdir=workdir, dsm=dsm, options=options, threads=threads, deps=deps)
+    r = refine(workdir=workdir, name="refine-000-of-001", part=0, parts=1, options=options, deps=[s])
     n = max(1, min(MAX_TILE_TASKS, len(render_tiles(s["shape"], mosaic_config(options).tile_size))))
     blocks = [tiles(workdir=workdir, name=f"tiles-{k:03d}-of-{n:03d}", block=k, blocks=n, options=options,
-                    deps=[s]) for k in range(n)]
+                    deps=[s, r]) for k in range(n)]
     try:
-        return assemble(out=out, options=options, threads=threads, deps=[s, *blocks])
+        m = measures(options=options, deps=[s])
+        return assemble(out=out, options=options, threads=threads, deps=[s, m, *blocks])
     finally:
         for b in blocks:
             if os.path.exists(b["path"]):
