@@ -48,10 +48,16 @@ def make_block(work: Path, n: int):
     return sc, paths
 
 
-def job_file(work: Path, sc, paths, workers: int, *, mosaic=True) -> Path:
+#: The seams refined in blocks of 512 px (mosaic.seam_block; geoortho mosaic's default is 1024): this block's
+#: 1075 x 1020 px mosaic is then 6 refine tasks, not one of 1024 x 1020 px and a sliver (the same CPU time, measured)
+SEAM_BLOCK = 512
+
+
+def job_file(work: Path, sc, paths, workers: int, *, mosaic=True, seam_block=SEAM_BLOCK) -> Path:
     job = {"images": [str(work / "scene" / "images" / "*.tif")],
            "terrain": {"dem": str(paths["dsm"]), "dem_vertical": "ellipsoid"},
-           "output": {"res": sc.config.gsd_m}, "mosaic": {"enabled": mosaic, "blend": "feather"},
+           "output": {"res": sc.config.gsd_m},
+           "mosaic": {"enabled": mosaic, "blend": "feather", "seam_block": seam_block},
            "cluster": {"workers": workers}}
     p = work / f"job-{workers}.yaml"
     p.write_text(yaml.safe_dump(job))
@@ -77,6 +83,8 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
                 last[e["stage"]] = time.perf_counter()
                 if e["stage"] == "mosaic" and e["name"].startswith("tiles-"):
                     last["tiles"] = last["mosaic"]
+                if e["name"] == "seams":
+                    last["seam_plan"] = last["seams"]
 
         t0 = time.perf_counter()
         r = run(load_job(job), out, client=c, overwrite=True, progress=note)
@@ -84,7 +92,9 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
         peaks = c.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     # each stage's wall time: from the end of the one before (all its tasks wait for it) to its last task's end
     ends = [("ortho", last["ortho"] - last["start"]), ("seams", last["seams"] - last["ortho"]),
-            ("tiles", last["tiles"] - last["seams"]), ("assembly", last["mosaic"] - last["tiles"])]
+            ("seam_plan", last["seam_plan"] - last["ortho"]), ("refine", last["seams"] - last["seam_plan"]),
+            ("tiles", last["tiles"] - last["seams"]), ("assembly", last["mosaic"] - last["tiles"]),
+            ("client", wall - (last["mosaic"] - last["start"]))]
     return {"wall": wall, **{f"{k}_wall": v for k, v in ends}, "plan": r.seconds.get("plan", 0.0),
             "ortho": r.seconds.get("ortho", 0.0), "mosaic": r.seconds.get("seams", 0.0) + r.seconds.get("mosaic", 0.0),
             "peak_worker_bytes": max(peaks.values()), "tasks": len(r.ran)}
@@ -167,15 +177,19 @@ def main():
             walls[workers] = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
             w = walls[workers]
             print(f"wall {workers} worker(s): {w['wall']:.1f} s (plan {w['plan']:.1f} s, orthos {w['ortho_wall']:.1f} "
-                  f"s, seams {w['seams_wall']:.1f} s, tiles {w['tiles_wall']:.1f} s, assembly "
-                  f"{w['assembly_wall']:.1f} s); "
+                  f"s, seams {w['seams_wall']:.1f} s (their plan {w['seam_plan_wall']:.1f} s, refinement "
+                  f"{w['refine_wall']:.1f} s), tiles {w['tiles_wall']:.1f} s, assembly {w['assembly_wall']:.1f} s, "
+                  f"in the client before and after the tasks {w['client_wall']:.1f} s); "
                   f"{w['tasks']:.0f} tasks ({w['ortho']:.1f} task-s of orthos, {w['mosaic']:.1f} of mosaic); peak "
                   f"worker RSS {w['peak_worker_bytes'] / 2**20:.0f} MB")
         print("parallel efficiency T1 / (2 T2) on 2 workers (goal >= 0.8):")
-        for k, what in (("ortho_wall", "ortho stage"), ("tiles_wall", "mosaic tiles"), ("wall", "whole job")):
-            print(f"  {what:12s} {walls[1][k]:7.1f} s / {walls[2][k]:7.1f} s = {walls[1][k] / (2 * walls[2][k]):.2f}")
-        print(f"  (serial: the seams {walls[2]['seams_wall']:.1f} s and the assembly {walls[2]['assembly_wall']:.1f} s "
-              "are one task each)")
+        for k, what in (("ortho_wall", "ortho stage"), ("refine_wall", "seam refinement"),
+                        ("tiles_wall", "mosaic tiles"), ("wall", "whole job")):
+            print(f"  {what:15s} {walls[1][k]:7.1f} s / {walls[2][k]:7.1f} s = {walls[1][k] / (2 * walls[2][k]):.2f}")
+        serial = sum(walls[2][k] for k in ("seam_plan_wall", "assembly_wall", "client_wall"))
+        print(f"  (serial on 2 workers: the seams' plan {walls[2]['seam_plan_wall']:.1f} s and the assembly "
+              f"{walls[2]['assembly_wall']:.1f} s, one task each, and the client's plan, journal and report "
+              f"{walls[2]['client_wall']:.1f} s: {serial:.1f} s in all)")
         print(f"  ortho task time on 2 workers / on 1: {walls[2]['ortho'] / walls[1]['ortho']:.2f} (1.0 when each "
               "worker has a core of its own; above it, the workers shared the cores with other work)")
         ov = statistics.median(scheduler_overhead() for _ in range(a.repeat))

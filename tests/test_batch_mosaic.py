@@ -187,3 +187,24 @@ def test_a_job_stopped_midway_through_the_seams_refines_only_the_rest(scene, tmp
     assert seen[0] in result.cached and seen[0] not in result.ran and refined, (seen, refined)
     assert not [k for k in result.ran if k.startswith(("ortho-", "seams-seams"))]
     assert not (tmp_path / "out" / "work").exists()  # the cluster's scratch folder removed with the cluster
+
+
+def test_tiles_no_ortho_is_near_get_no_task():
+    """Only the render tiles whose window (halo included) meets an ortho's box are shared among the tile tasks."""
+    from geoortho.batch.tiles import block_tiles, covered_tiles
+    from geoortho.mosaic.engine import MosaicConfig
+
+    class Boxes:  # two orthos' boxes on a 1000 x 1000 mosaic grid: its top-left and bottom-right corners
+        boxes = [(0, 0, 150, 150), (850, 850, 1000, 1000)]
+
+        def overlapping(self, r, c, h, w):
+            return [b for b in self.boxes if b[0] < r + h and b[2] > r and b[1] < c + w and b[3] > c]
+
+    config = MosaicConfig(blend="feather", tile_size=200)
+    tiles = covered_tiles(Boxes(), (1000, 1000), config)
+    halo = config.blend_options.halo_px
+    assert (0, 0, 200, 200) in tiles and (800, 800, 200, 200) in tiles and (400, 400, 200, 200) not in tiles
+    assert ((200, 0, 200, 200) in tiles) == (halo > 50)  # the halo reaches the first ortho's box from below
+    assert 2 <= len(tiles) < 25
+    shares = [block_tiles(tiles, k, 3) for k in range(3)]
+    assert [t for s in shares for t in s] == tiles

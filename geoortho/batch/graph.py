@@ -112,7 +112,6 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
     nothing to do: the plan's footprints, on the terrain before any adjustment, may be larger than the orthos); the
     blend is an option of the tiles, not of the seams.
     """
-    from ..mosaic.engine import render_tiles
     from .tiles import MAX_REFINE_TASKS, MAX_TILE_TASKS
 
     m = s["mosaic"]
@@ -131,7 +130,7 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
         key = task_key("seams", name, options=kw, deps=[seams_key], version=version)
         tasks.append(Task(key, "seams", name, "refine", kw, (seams_key,), threads=1, summary=False))
         refine_keys.append(key)
-    n = max(1, min(MAX_TILE_TASKS, len(render_tiles((rows, cols), int(m["tile_size"])))))
+    n = max(1, min(MAX_TILE_TASKS, len(planned_tiles(plan, int(m["tile_size"])))))
     tile_keys = []
     for k in range(n):
         name = f"tiles-{k:03d}-of-{n:03d}"
@@ -149,6 +148,23 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
     key = task_key("mosaic", "orthomosaic", options=kw, deps=list(deps), version=version)
     tasks.append(Task(key, "mosaic", "orthomosaic", "assemble", kw, deps, threads=cores))
     return key
+
+
+def planned_tiles(plan, tile_size: int) -> list[tuple]:
+    """The render tiles of the planned mosaic that some planned footprint's box meets (the tile tasks share the
+    mosaic's tiles that some ortho's box meets)."""
+    import math
+
+    from ..mosaic.engine import render_tiles
+
+    x0, y1 = math.floor(plan.bounds[0] / plan.res), math.ceil(plan.bounds[3] / plan.res)
+    boxes = []
+    for im in plan.images:
+        b = im.bounds
+        boxes.append((y1 - math.ceil(b[3] / plan.res), math.floor(b[0] / plan.res) - x0,
+                      y1 - math.floor(b[1] / plan.res), math.ceil(b[2] / plan.res) - x0))
+    return [(r, c, h, w) for r, c, h, w in render_tiles(plan.shape_of(plan.bounds), tile_size)
+            if any(r0 < r + h and r1 > r and c0 < c + w and c1 > c for r0, c0, r1, c1 in boxes)]
 
 
 def downstream(tasks: list[Task], stage: str) -> set:

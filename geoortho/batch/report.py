@@ -21,16 +21,25 @@ _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40
                      [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], np.uint8)
 
 
-def stac_items(paths: dict, stac_dir: str) -> list[str]:
-    """A STAC item (projection and raster extensions, through rio-stac) per product, and a catalog linking them."""
+def stac_item(path: str, name: str) -> dict:
+    """The STAC item of one product (projection and raster extensions, through rio-stac), as a dict: made by the
+    task that wrote the product (in parallel), linked into the catalog by :func:`stac_items`."""
     import pystac
     from rio_stac import create_stac_item
 
+    return create_stac_item(path, id=name, asset_name="data", asset_roles=["data"],
+                            asset_media_type=pystac.MediaType.COG, with_proj=True, with_raster=True).to_dict()
+
+
+def stac_items(paths: dict, stac_dir: str, items: dict | None = None) -> list[str]:
+    """A STAC item per product (``items[name]`` when its task made it, else made here), and a catalog linking
+    them."""
+    import pystac
+
     catalog = pystac.Catalog(id="geoortho-batch", description="Products of a geoortho batch job")
     for name, path in paths.items():
-        item = create_stac_item(path, id=name, asset_name="data", asset_roles=["data"],
-                                asset_media_type=pystac.MediaType.COG, with_proj=True, with_raster=True)
-        catalog.add_item(item)
+        made = (items or {}).get(name)
+        catalog.add_item(pystac.Item.from_dict(made) if made else pystac.Item.from_dict(stac_item(path, name)))
     catalog.normalize_hrefs(stac_dir)
     written = []
     for root, _, items in catalog.walk():
@@ -186,10 +195,12 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
         if r is not None and t.stage != "ortho" and not t.intermediate and t.summary:
             by_stage[t.stage] = r
     orthos = {t.name: results[t.key]["path"] for t in tasks if t.stage == "ortho" and t.key in results}
+    items = {t.name: results[t.key].get("stac") for t in tasks if t.stage == "ortho" and t.key in results}
     rasters = dict(orthos)
     if "mosaic" in by_stage:
         rasters["orthomosaic"] = by_stage["mosaic"]["mosaic"]
-    stac = stac_items(rasters, out["stac"]) if rasters else []
+        items["orthomosaic"] = by_stage["mosaic"].get("stac")
+    stac = stac_items(rasters, out["stac"], items) if rasters else []
     report_json = os.path.join(out["report"], "report.json")
     report_html = os.path.join(out["report"], "report.html")
     summary = {"plan": plan.describe(), "seconds": {k: round(v, 3) for k, v in seconds.items()},

@@ -142,7 +142,10 @@ def ortho(*, image, model, out, sensor, terrain, crs, res, options, threads=None
     run = orthorectify(m, out, image=image, dem=_terrain(terrain), crs=crs, resolution_m=res, config=config,
                        overwrite=True, quality=quality)
     r = run.report
+    from .report import stac_item
+
     return {"outputs": [out] + ([quality] if quality else []), "path": out, "model": model,
+            "stac": stac_item(out, os.path.splitext(os.path.basename(out))[0]),
             "shape": [run.grid.height, run.grid.width],
             "valid_fraction": r.valid_pixels / max(r.output_pixels, 1),
             "max_error_px": None if math.isnan(r.max_error_px) else r.max_error_px}

@@ -43,12 +43,27 @@ def mosaic_config(options: dict, threads=None):
     return MosaicConfig(threads=threads, **{k: options[k] for k in CONFIG_KEYS if options.get(k) is not None})
 
 
-def block_tiles(shape, tile_size: int, block: int, blocks: int) -> list[tuple]:
-    """Block ``block`` of ``blocks`` runs of the render tiles of a mosaic of ``shape`` (render order; the last
-    runs may be empty when the mosaic has fewer tiles than planned)."""
+def covered_tiles(oset, shape, config) -> list[tuple]:
+    """The render tiles of a mosaic of ``shape`` whose window, halo included (as
+    :func:`geoortho.mosaic.engine.render_tile` reads it), meets some ortho's footprint box, in render order: the
+    others are empty (no source, zeros, masked), so no task renders them."""
     from ..mosaic.engine import render_tiles
 
-    tiles = render_tiles(tuple(shape), int(tile_size))
+    options = config.blend_options
+    halo, step = options.halo_px, (2 ** int(options.levels) if options.mode == "multiband" else 1)
+    out = []
+    for t in render_tiles(tuple(shape), int(config.tile_size)):
+        r, c, h, w = t
+        r0, c0 = max(0, (r - halo) // step * step), max(0, (c - halo) // step * step)
+        r1, c1 = min(shape[0], r + h + halo), min(shape[1], c + w + halo)
+        if oset.overlapping(r0, c0, r1 - r0, c1 - c0):
+            out.append(t)
+    return out
+
+
+def block_tiles(tiles: list, block: int, blocks: int) -> list[tuple]:
+    """Block ``block`` of ``blocks`` runs of ``tiles`` (the last runs may be empty when the mosaic has fewer tiles
+    than planned)."""
     per = -(-len(tiles) // max(1, blocks))
     return tiles[block * per:(block + 1) * per]
 
@@ -213,10 +228,10 @@ def tiles(*, workdir, name, block, blocks, options, threads=None, deps=()):
     from ..mosaic.runner import tile_products
 
     config = mosaic_config(options, threads)
-    mine = block_tiles(deps[0]["shape"], config.tile_size, block, blocks)
     arrays = {}
     with _env():
         p, oset, qset = load_plan(deps[0]["plan"])
+        mine = block_tiles(covered_tiles(oset, deps[0]["shape"], config), block, blocks)
         refined = [b for d in deps[1:] for b in d["blocks"]]
         p = dataclasses.replace(p, store=BlockLabels(p.upsampled, refined) if refined else None)
         for k, t in enumerate(mine):
@@ -225,15 +240,35 @@ def tiles(*, workdir, name, block, blocks, options, threads=None, deps=()):
     path = os.path.join(workdir, f"{name}.npz")
     with atomic_output(path, suffix=".npz") as tmp:
         np.savez(tmp, **arrays)
-    return {"outputs": [path], "path": path, "tiles": len(mine)}
+    return {"outputs": [path], "path": path, "tiles": [list(t) for t in mine]}
 
 
-def _rendered(paths):
-    """Every tile's ``(data, mask, index)``, in render order, one block file at a time."""
-    for path in paths:
-        with np.load(path) as z:
-            for k in range(len(z.files) // 4):
-                yield z[f"data{k}"], z[f"mask{k}"], z[f"index{k}"], tuple(int(v) for v in z[f"counts{k}"])
+def _rendered(blocks, tiles, oset, bands: int):
+    """Every tile's :func:`~geoortho.mosaic.runner.tile_products`, in the render order of ``tiles``: from the tile
+    blocks' files (``blocks``: the tile tasks' results, in order; one file open at a time), and for the tiles no
+    task rendered (no ortho near them) what rendering them gives: zeros, masked, no source."""
+    from ..mosaic.runner import index_format
+
+    where = {tuple(t): (b["path"], k) for b in blocks for k, t in enumerate(b["tiles"])}
+    idx_dtype, idx_nodata = index_format(len(oset.sources))
+    path, z = None, None
+    try:
+        for t in tiles:
+            hit = where.get(tuple(t))
+            if hit is None:
+                rows, cols = t[2], t[3]
+                yield (np.zeros((bands, rows, cols), oset.dtype), np.zeros((rows, cols), np.uint8),
+                       np.full((1, rows, cols), idx_nodata, idx_dtype), (0, 0))
+                continue
+            if hit[0] != path:
+                if z is not None:
+                    z.close()
+                path, z = hit[0], np.load(hit[0])
+            k = hit[1]
+            yield z[f"data{k}"], z[f"mask{k}"], z[f"index{k}"], tuple(int(v) for v in z[f"counts{k}"])
+    finally:
+        if z is not None:
+            z.close()
 
 
 def measures(*, options, threads=None, deps=()):
@@ -251,6 +286,7 @@ def assemble(*, out, options, threads=None, deps=()):
     (``deps``, in that order)."""
     from ..atomic import output_set
     from ..mosaic.quality import sole_source
+    from ..mosaic.engine import render_tiles
     from ..mosaic.runner import MosaicResult, _output_paths, _preference, _render, _visibility
     from ..mosaic.vector import polygons_from_labels, write_seamlines
 
@@ -263,7 +299,8 @@ def assemble(*, out, options, threads=None, deps=()):
             paths = [s.path for s in oset.sources]
             with output_set():
                 unseen = _render(oset, p, config, output, index_path, workers=threads or 1, qset=qset,
-                                 rendered=_rendered([d["path"] for d in deps[2:]]))
+                                 rendered=_rendered(deps[2:], render_tiles(oset.grid.shape, int(config.tile_size)),
+                                                    oset, len(p.bands)))
                 write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform),
                                 oset.grid.crs, paths)
             result = MosaicResult(output, index_path, seamlines_path, oset.grid.shape, p.factor,
@@ -274,8 +311,10 @@ def assemble(*, out, options, threads=None, deps=()):
             result.visibility = _visibility(output, p)
         finally:
             close(loaded)
+    from .report import stac_item
+
     d = result.describe()
-    return {"outputs": [d["mosaic"], d["index"], d["seamlines"]], **d}
+    return {"outputs": [d["mosaic"], d["index"], d["seamlines"]], **d, "stac": stac_item(d["mosaic"], "orthomosaic")}
 
 
 def in_one_process(*, out, dsm, options, threads=None, deps=()):
