@@ -344,7 +344,8 @@ def run_child(cmd, stages=None):
 
     With a dict ``stages``, the child's progress lines (standard error) are followed and its peak RSS so far
     (``VmHWM``) sampled every 0.2 s: ``stages[stage]`` is the peak reached by the end of each stage ("plan" until
-    the first progress line, "seams", "render", then "end": overviews, index, seamlines).
+    the first progress line, "seams", "render", then "end": overviews, index, seamlines), and the peak returned is
+    the largest of them (not wait4's ``ru_maxrss``, which includes this process's own peak: see below).
     """
     import threading
 
@@ -378,9 +379,14 @@ def run_child(cmd, stages=None):
     p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode:
         raise SystemExit(f"{cmd[0]} failed with exit code {p.returncode}")
-    if stages is not None:
-        stages["end"] = max(stages.get("end", 0.0), ru.ru_maxrss / 1024)
-    return time.perf_counter() - t, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, out
+    rss = ru.ru_maxrss / 1024
+    if stages:
+        # wait4's ru_maxrss is no measure here: Linux carries the spawning process's own high-water mark into the
+        # child's at exec, and this process holds the large scenes (it reported 1935 MB for a 213 Mpx mosaic whose
+        # own VmHWM was 570-588 MB, /usr/bin/time -v of the same command). The child's VmHWM, sampled every 0.2 s
+        # until it exits, is the peak.
+        rss = max(stages.values())
+    return time.perf_counter() - t, ru.ru_utime + ru.ru_stime, rss, out
 
 
 def large_scores(path, index_path, scene, windows=24, size=1024, seed=0):
