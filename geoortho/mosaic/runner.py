@@ -184,12 +184,9 @@ def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance:
     resolution_m = _old_resolution(resolution_m, resolution)
     config = dataclasses.replace(config or engine.MosaicConfig(), **{k: v for k, v in (
         ("blend", blend), ("balance", balance), ("seams", seams)) if v is not None})
-    output, index_path, seamlines_path = _output_paths(output, index_path, seamlines_path)
-    index_path = index_path if write_index else None
-    seamlines_path = seamlines_path if write_seamlines else None
-    check_outputs([f for f in (output, index_path, seamlines_path) if f is not None],
-                  inputs=[list(orthos), seamlines, dsm, models,
-                          None if isinstance(quality_layers, str) else quality_layers], overwrite=overwrite)
+    output, index_path, seamlines_path = _checked_outputs(
+        (output, index_path, seamlines_path), (write_index, write_seamlines), overwrite,
+        inputs=[list(orthos), seamlines, dsm, models, None if isinstance(quality_layers, str) else quality_layers])
     t, t0 = {}, time.perf_counter()
     with rasterio.Env(**gdal_env()), open_orthos(
             orthos, crs=crs, resolution=resolution_m, allow_large=allow_large) as oset, \
@@ -249,6 +246,17 @@ def _old_resolution(resolution_m, resolution):
         raise ConfigError(f"resolution_m={resolution_m!r} and resolution={resolution!r} (its old name) disagree",
                           field="resolution_m")
     return resolution
+
+
+def _checked_outputs(paths, wanted, overwrite: bool, inputs):
+    """:func:`_output_paths`, None for a side output not ``wanted`` (index, seamlines), checked against ``inputs``
+    and existing files (:func:`geoortho.atomic.check_outputs`)."""
+    output, index_path, seamlines_path = _output_paths(*paths)
+    index_path = index_path if wanted[0] else None
+    seamlines_path = seamlines_path if wanted[1] else None
+    check_outputs([f for f in (output, index_path, seamlines_path) if f is not None], inputs=inputs,
+                  overwrite=overwrite)
+    return output, index_path, seamlines_path
 
 
 def _output_paths(output, index_path, seamlines_path):

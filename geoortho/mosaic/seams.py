@@ -1,7 +1,5 @@
-"""Seamlines: which source image each ground pixel comes from.
-
-Two steps, both on the *seam grid* (the mosaic grid, or a decimated copy of it for mosaics too large to label at
-full resolution):
+"""Seamlines: which source image each ground pixel comes from. Two steps, both on the *seam grid* (the mosaic grid,
+or a decimated copy of it for mosaics too large to label at full resolution):
 
 1. :func:`initial_labels`: each pixel goes to the valid image that sees it most nearly from above: the lowest
    view angle when a view-angle band is given, else the smallest distance to the image's footprint centre (a

@@ -346,6 +346,22 @@ def _pair_rows(choices, runs, per_pair):
     return rows
 
 
+def _fusion_mode(models, fusion, weighting) -> tuple[bool, str]:
+    """Whether the images are satellite ones (not all central projections), and the fusion for them: ``fusion``
+    checked, or its default (``"dsms"`` for satellite images, ``"points"`` for frame ones)."""
+    from .satellite import is_central
+
+    if weighting not in WEIGHTING:
+        raise ConfigError(f"unknown weighting {weighting!r} (choose from {', '.join(WEIGHTING)})", field="weighting")
+    satellite = not all(is_central(m) for m in models)
+    if fusion is None:
+        fusion = "dsms" if satellite else "points"
+    if satellite and fusion == "points":
+        raise ConfigError("satellite pairs fuse by their DSMs (fusion='dsms'): their tiles are gridded per pair",
+                          field="fusion")
+    return satellite, fusion
+
+
 def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None, crs=None, grid=None, dem=None,
               dem_margin_m: float = 5.0, height_m: float | None = None, fusion: str | None = None,
               max_pairs_per_image: int = 2, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
@@ -392,17 +408,9 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
         matched fraction, cells), the fusion used and its counts.
     """
     from .calibrated import RectificationError
-    from .satellite import is_central
 
     _check(images, models, fusion, valids)
-    if weighting not in WEIGHTING:
-        raise ConfigError(f"unknown weighting {weighting!r} (choose from {', '.join(WEIGHTING)})", field="weighting")
-    satellite = not all(is_central(m) for m in models)
-    if fusion is None:
-        fusion = "dsms" if satellite else "points"
-    if satellite and fusion == "points":
-        raise ConfigError("satellite pairs fuse by their DSMs (fusion='dsms'): their tiles are gridded per pair",
-                          field="fusion")
+    satellite, fusion = _fusion_mode(models, fusion, weighting)
     h0 = scene_height(models, dem=dem, height_m=height_m, images=images, valids=valids)
     choices = select_pairs(models, h0, min_overlap=min_overlap, base_to_height=base_to_height,
                            max_pairs_per_image=max_pairs_per_image)
