@@ -139,14 +139,11 @@ def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance:
         The mosaic COG.
     seamlines : path-like, optional
         A seamline GeoPackage (for example this function's own output, edited) to use instead of computing seams.
-    blend : {"none", "feather", "multiband"}, optional
-        Default ``config.blend`` (multiband).
-    balance : {"none", "gain"}, optional
-        Default ``config.balance`` (gain).
+    blend, balance, seams : str, optional
+        Over ``config``'s: blend ``"none"``, ``"feather"`` or ``"multiband"`` (default), balance ``"none"`` or
+        ``"gain"`` (default), seams ``"cut"`` (default) or ``"nadir"``.
     dsm : path-like, optional
         A DSM (heights in metres, any vertical datum) so seams avoid buildings and trees.
-    seams : {"cut", "nadir"}, optional
-        Default ``config.seams`` (cut).
     config : MosaicConfig, optional
         Every other option; ``blend``, ``balance`` and ``seams``, when given, override its fields.
     index_path, seamlines_path : path-like, optional
