@@ -34,8 +34,6 @@ import numpy as np
 
 from ..errors import GeoorthoError
 
-TAGS = {"VERTICAL_REFERENCE": "ellipsoid",
-        "VERTICAL_DATUM": "the sensor models' ellipsoid (ellipsoidal heights), metres"}
 
 
 class StereoStageError(GeoorthoError):
@@ -250,25 +248,6 @@ def read_image(path):
         return src.read(), src.dataset_mask() > 0
 
 
-def write_dsm(path, grid, bands: dict) -> None:
-    """A float32 GeoTIFF of ``bands`` (name -> array on ``grid``), NaN nodata, tagged ellipsoidal; atomic."""
-    import rasterio
-
-    from ..atomic import atomic_output
-
-    data = np.stack([np.asarray(b, np.float32) for b in bands.values()])
-    profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=len(bands), dtype="float32",
-                   crs=rasterio.crs.CRS.from_wkt(grid.crs.to_wkt()), transform=grid.transform, nodata=float("nan"),
-                   tiled=True, blockxsize=256, blockysize=256, compress="deflate")
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with atomic_output(path) as tmp:
-        with rasterio.open(tmp, "w", **profile) as dst:
-            dst.write(data)
-            dst.update_tags(**TAGS)
-            for b, name in enumerate(bands, 1):
-                dst.set_band_description(b, name)
-
-
 def _summary(summary: dict) -> dict:
     """The pair's figures worth journalling (JSON numbers only)."""
     keep = ("points", "cells", "cells_with_height", "matched_fraction", "median_ray_miss_m", "resolution_m",
@@ -305,6 +284,8 @@ def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()
         if isinstance(exc, ConfigError) and exc.field != "points":
             raise
         return {"outputs": [], "path": None, "images": list(images), "failed": exc.one_line()}
+    from ..stereo.dsmfile import write_dsm
+
     write_dsm(out, dsm.grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread})
     return {"outputs": [out], "path": out, "images": list(images), "summary": _summary(summary),
 }
@@ -362,6 +343,8 @@ def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, choice=None, thread
     n_pairs = np.sum([np.isfinite(a[0]) for a in layers], axis=0)
     terrain, code = fill_holes(dsm.height)
     with output_set():
+        from ..stereo.dsmfile import write_dsm
+
         write_dsm(out, grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread,
                               "pairs": n_pairs, "terrain_fill": code})
         write_dsm(terrain_out, grid, {"height_ellipsoid_m": terrain})

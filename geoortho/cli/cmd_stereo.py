@@ -22,28 +22,6 @@ from ..errors import ConfigError, InputFileError
 from .cmd_rectify import _finite, _read
 from .options import ModelChoice, check_outputs, overwrite_option, res_option, terrain_options
 
-TAGS = {"VERTICAL_REFERENCE": "ellipsoid",
-        "VERTICAL_DATUM": "the sensor models' ellipsoid (ellipsoidal heights), metres"}
-
-
-def _write_dsm(path, dsm):
-    import rasterio
-
-    from ..atomic import atomic_output
-
-    bands = np.stack([dsm.height.astype(np.float32), dsm.count.astype(np.float32),
-                      dsm.spread.astype(np.float32)])
-    profile = dict(driver="GTiff", width=dsm.grid.width, height=dsm.grid.height, count=3, dtype="float32",
-                   crs=rasterio.crs.CRS.from_wkt(dsm.grid.crs.to_wkt()), transform=dsm.grid.transform,
-                   nodata=float("nan"), tiled=True, blockxsize=256, blockysize=256, compress="deflate")
-    with atomic_output(path) as tmp:
-        with rasterio.open(tmp, "w", **profile) as dst:
-            dst.write(bands)
-            dst.update_tags(**TAGS)
-            for b, name in enumerate(("height_ellipsoid_m", "count", "spread_m"), 1):
-                dst.set_band_description(b, name)
-
-
 def _satellite_line(s):
     line = (f"stereo: {s['tiles']} epipolar tiles, stated vertical disparity max {s['stated_vertical_max_px']:.3f} px"
             f"; {s['points']} points, {s['cells_with_height']} of {s['cells']} cells with a height; matched "
@@ -184,7 +162,9 @@ def command(registry, images, output, model_files, manifest, resolution_m, crs, 
     from ..atomic import output_set, write_json
 
     with output_set():
-        _write_dsm(output, dsm)
+        from ..stereo.dsmfile import write_dsm
+
+        write_dsm(output, dsm.grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread})
         if report_path:
             write_json(report_path, _finite({"images": [os.path.abspath(p) for p in images], **summary}))
     if kind == "satellite":
