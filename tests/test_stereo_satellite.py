@@ -233,3 +233,93 @@ def test_tile_geometry_of_a_pushbroom_pair():
     d = u1 - u2
     assert tile.disparity_range[0] <= d.min() and d.max() <= tile.disparity_range[1]
     assert d.max() - d.min() > 15  # a real stereo base: ~30 px of parallax over the 1500 m
+
+
+def _synthetic_pointing(n=1600, sigma=0.03, seed=3):
+    """Tie points of 4 tiles of a 1024-px image: a shift per tile, a step of 0.3 px at image 2's column 840 (as on
+    the Pleiades pair), noise of ``sigma``."""
+    from geoortho.stereo.pointing import PointingTies
+
+    rng = np.random.default_rng(seed)
+    xy1 = rng.uniform(0, 1024, (n, 2))
+    tile = (xy1[:, 0] >= 512).astype(int) + 2 * (xy1[:, 1] >= 512)
+    x2 = xy1[:, 0] + 3.0
+    step = np.where(x2 < 840, 0.1, -0.2)
+    dv = np.array([0.70, 0.75, 0.72, 0.72])[tile] + step + rng.normal(0, sigma, n)
+    return PointingTies(tile, xy1, x2, dv, np.full(n, sigma)), step
+
+
+def test_column_profile_recovers_a_step_at_a_detector_column():
+    from geoortho.stereo.pointing import fit_pointing, profile_at
+
+    ties, step = _synthetic_pointing()
+    shifts, profile, inl, _ = fit_pointing(ties, 4, knot_px=16.0, span=(0, 1030))
+    g = profile_at(profile, ties.x2)
+    far = np.abs(ties.x2 - 840) > 48  # away from the step (the penalty spreads it over three knots)
+    assert inl.mean() > 0.95  # the points on the step itself may be outliers
+    # the shifts carry the mean, the profile the shape: their sum is the truth
+    truth = np.array([0.70, 0.75, 0.72, 0.72])[ties.tile] + step
+    assert np.abs(shifts[ties.tile] + g - truth)[far].max() < 0.03
+    assert np.ptp(g[far]) == pytest.approx(0.3, abs=0.03)
+    assert profile_at((), ties.x2).max() == 0.0
+
+
+def test_holdout_residuals_are_those_of_independent_points():
+    """Held out (fitted without the point and its template's neighbours), the residuals are the noise, not less: a
+    fit's own residuals would be optimistic. With the step unmodelled (a shift per tile only) they show it."""
+    from geoortho.stereo.pointing import holdout_residuals
+
+    ties, _ = _synthetic_pointing(sigma=0.03)
+    r, inl = holdout_residuals(ties, 4, knot_px=16.0, span=(0, 1030))
+    far = np.abs(ties.x2 - 840) > 48
+    assert np.isfinite(r).all() and inl.mean() > 0.97
+    assert np.sqrt(np.mean(r[far] ** 2)) == pytest.approx(0.03, rel=0.15)
+    r0, _ = holdout_residuals(ties, 4, knot_px=None)
+    right = ties.xy1[:, 0] >= 512  # the step is in the right tiles
+    assert np.percentile(np.abs(r0[right]), 95) > 0.15 > 2 * np.percentile(np.abs(r[right & far]), 95)
+
+
+def test_pleiades_column_profile_removes_the_coherent_error(pleiades):
+    """A tile over image 1's columns 704-1024 (rows 0-512), where a shift per tile leaves its tie points' rows
+    0.1-0.3 px off in patches: the error is a function of the column (a step near column 845, the same in every
+    quarter of the rows), and a profile along image 2's columns removes it for held-out tie points (each checked
+    against a fit without it and without the points whose templates overlap it)."""
+    from geoortho.stereo.pointing import pair_pointing
+
+    (a, b), (m1, m2), _ = pleiades
+    tiles = epipolar_tile(a, b, m1, m2, (704, 0, 320, 512), (2200.0, 2450.0))
+    assert len(tiles) == 1 and len(tiles[0].ties[0]) >= 300
+    t = pair_pointing(tiles, span=(0.0, float(b.shape[1])))[0]
+    p = t.pointing
+    assert p["profile"] and p["holdout_n"] >= 300
+    g = np.interp([780.0, 800.0, 900.0, 920.0], *t.profile)  # image 2's columns: image 1's plus ~3.5
+    assert min(g[:2]) - max(g[2:]) > 0.2  # the step
+    assert p["holdout_shift_only_p95_abs_px"] > 0.2 and p["holdout_shift_only_median_abs_px"] > 0.08
+    assert p["holdout_p95_abs_px"] < 0.6 * p["holdout_shift_only_p95_abs_px"]
+    assert p["holdout_median_abs_px"] < 0.05
+    assert 0.4 < p["shift_px"] < 1.0
+    t0 = pair_pointing(tiles, knot_px=None)[0]  # s2p's shift only: the same figures as the shift-only hold-out
+    assert not t0.profile and t0.pointing["holdout_p95_abs_px"] == pytest.approx(p["holdout_shift_only_p95_abs_px"])
+
+
+def test_resample_tile_with_a_column_profile_moves_image_2_rows():
+    """The profile is added to image 2's rectified rows as a function of its original column: resampling a ramp in
+    rows through it moves each column's rows by the profile, and image2_from_rectified inverts image2_rows."""
+    from dataclasses import replace
+
+    from geoortho.stereo.epipolar_tiles import EpipolarTile, image2_from_rectified, image2_rows
+
+    rows, cols = np.mgrid[0:80, 0:90]
+    ramp = (rows + 0.5) * 1.0  # f = y
+    profile = (np.array([0.0, 30.0, 60.0, 90.0]), np.array([0.0, 0.3, -0.2, 0.0]))
+    A = np.eye(3)
+    out0, ok0 = resample_tile(ramp, A, (60, 70))
+    out, ok = resample_tile(ramp, A, (60, 70), profile=profile)
+    v, u = np.mgrid[0:60, 0:70] + 0.5
+    both = ok & ok0
+    assert np.abs((out0 - out)[both] - np.interp(u, *profile)[both]).max() < 1e-3
+    tile = EpipolarTile((0, 0, 90, 80), (0.0, 1.0), np.eye(3), np.eye(3), (80, 90), (80, 90), (0, 1), 0.0, {})
+    t = replace(tile, A2=np.array([[0.2, -0.98, 80.0], [0.98, 0.2, 0.0], [0, 0, 1.0]]), profile=profile)
+    x, y = np.random.default_rng(0).uniform(5, 85, (2, 50))
+    xb, yb = image2_from_rectified(t, *image2_rows(t, x, y))
+    assert np.abs(xb - x).max() < 1e-6 and np.abs(yb - y).max() < 1e-6

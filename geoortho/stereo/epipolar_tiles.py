@@ -29,8 +29,8 @@ import numpy as np
 
 from ..errors import GeoorthoError
 
-__all__ = ["EpipolarError", "EpipolarTile", "affine_fundamental", "apply_affine", "pointing_correction",
-           "resample_tile", "tile_geometry", "tile_vertical_disparity"]
+__all__ = ["EpipolarError", "EpipolarTile", "affine_fundamental", "apply_affine", "image2_from_rectified",
+           "image2_rows", "pointing_correction", "resample_tile", "tile_geometry", "tile_vertical_disparity"]
 
 
 class EpipolarError(GeoorthoError):
@@ -57,6 +57,11 @@ class EpipolarTile:
         Worst ``|row1 - row2|`` of the models' correspondences over the tile and its height range, after rectification.
     pointing : dict
         The relative pointing correction (``shift_px``) and its tie points' residual rows before and after.
+    profile : tuple
+        ``(knots, values)``: the pair's column profile of the pointing error (:mod:`~geoortho.stereo.pointing`),
+        added to image 2's rectified rows as a function of image 2's column; ``()``: none (a shift only).
+    ties : tuple
+        ``(xy1, xy2, sigma_v)`` of the tie points the correction was measured with (``()`` if not kept).
     """
 
     window: tuple
@@ -68,12 +73,34 @@ class EpipolarTile:
     disparity_range: tuple
     stated_vertical_px: float
     pointing: dict
+    profile: tuple = ()
+    ties: tuple = ()
 
 
 def apply_affine(A, x, y):
     """``A`` (3 x 3 affine) applied to points ``x, y``."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     return A[0, 0] * x + A[0, 1] * y + A[0, 2], A[1, 0] * x + A[1, 1] * y + A[1, 2]
+
+
+def image2_rows(tile: EpipolarTile, x2, y2):
+    """Image 2's rectified ``(u, v)`` of original points ``x2, y2``, the pointing correction included (the shift in
+    ``A2``, the column profile added to ``v``)."""
+    u, v = apply_affine(tile.A2, x2, y2)
+    if tile.profile:
+        v = v + np.interp(np.asarray(x2, float), *tile.profile)
+    return u, v
+
+
+def image2_from_rectified(tile: EpipolarTile, u, v):
+    """The original points of image 2 at rectified ``(u, v)``: the inverse of :func:`image2_rows` (the profile's
+    dependence on the column solved by fixed-point steps; the profile's slope is below 0.01 px per column)."""
+    inv = np.linalg.inv(tile.A2)
+    x, y = apply_affine(inv, u, v)
+    if tile.profile:
+        for _ in range(5):
+            x, y = apply_affine(inv, u, v - np.interp(x, *tile.profile))
+    return x, y
 
 
 def _correspondences(model1, model2, window, heights, n: int):
@@ -191,7 +218,7 @@ def pointing_correction(tile: EpipolarTile, xy1, xy2, *, sigma_v=None, min_ties:
     ``pointing["corrected"]`` is False."""
     xy1, xy2 = np.asarray(xy1, float).reshape(-1, 2), np.asarray(xy2, float).reshape(-1, 2)
     _, v1 = apply_affine(tile.A1, *xy1.T)
-    _, v2 = apply_affine(tile.A2, *xy2.T)
+    _, v2 = image2_rows(tile, *xy2.T)
     dv = v1 - v2
     keep = np.isfinite(dv)
     if keep.sum() < min_ties:
@@ -225,9 +252,11 @@ def pointing_correction(tile: EpipolarTile, xy1, xy2, *, sigma_v=None, min_ties:
     return replace(tile, A2=A2, pointing=info)
 
 
-def resample_tile(image, A, shape, *, valid=None):
+def resample_tile(image, A, shape, *, valid=None, profile=()):
     """The rectified tile of ``image`` (rows, cols) through ``A`` (original -> rectified), float32, and its valid
     mask (False within 4 pixels of the image's edges or of where ``valid`` is False: the spline's reach).
+    ``profile``: image 2's column profile of the pointing correction (:attr:`EpipolarTile.profile`), added to the
+    rectified rows.
 
     Cubic spline interpolation (``scipy.ndimage.map_coordinates``, order 3) at the exact positions: OpenCV's
     ``warpAffine`` rounds them to 1/32 px, which is a bias of up to 0.016 px in the disparities."""
@@ -238,6 +267,8 @@ def resample_tile(image, A, shape, *, valid=None):
     rows, cols = shape
     v, u = np.mgrid[0:rows, 0:cols] + 0.5
     x, y = apply_affine(np.linalg.inv(A), u, v)
+    for _ in range(5 if profile else 0):
+        x, y = apply_affine(np.linalg.inv(A), u, v - np.interp(x, *profile))
     xi, yi = x - 0.5, y - 0.5  # array indices
     ok = (xi >= 0) & (xi <= W - 1) & (yi >= 0) & (yi <= H - 1)
     out = np.zeros(shape, np.float32)

@@ -14,6 +14,8 @@ Pure: arrays and models in, tiles / a :class:`~geoortho.stereo.dsm.GriddedDSM` a
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .dsm import GriddedDSM, grid_points, triangulate
@@ -95,7 +97,10 @@ def lsm_ties(g1, g2, tile: EpipolarTile, xy1, xy2, *, half_size: int = 15):
     a = tile.A2[1, :2]
     sv = np.sqrt(np.einsum("i,nij,j->n", a, res.cov2, a))
     ok = res.ok & np.isfinite(sv)
-    return res.xy1[ok], res.xy2[ok] + [a0, b0], sv[ok]
+    # SIFT finds some points twice (two scales, one place): one template, one measurement
+    _, first = np.unique(res.xy1[ok], axis=0, return_index=True)
+    idx = np.flatnonzero(ok)[np.sort(first)]
+    return res.xy1[idx], res.xy2[idx] + [a0, b0], sv[idx]
 
 
 def epipolar_tile(g1, g2, model1, model2, window, pair_range, *, margin_m: float = 20.0, min_ties: int = 8,
@@ -119,7 +124,7 @@ def epipolar_tile(g1, g2, model1, model2, window, pair_range, *, margin_m: float
     if lsm_half_size is None:
         return [pointing_correction(tile, xy1, xy2, min_ties=min_ties)]
     p1, p2, sv = lsm_ties(g1, g2, tile, xy1, xy2, half_size=lsm_half_size)
-    return [pointing_correction(tile, p1, p2, sigma_v=sv, min_ties=min_ties)]
+    return [replace(pointing_correction(tile, p1, p2, sigma_v=sv, min_ties=min_ties), ties=(p1, p2, sv))]
 
 
 def _pair_range(g1, g2, model1, model2, margin_m):
@@ -137,7 +142,8 @@ def _pair_range(g1, g2, model1, model2, margin_m):
 
 def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, heights=None, valid1=None, valid2=None,
                    margin_m: float = 20.0, min_ties: int = 8, max_vertical_px: float = 0.1,
-                   min_tile_px: int = 128, lsm_half_size: int | None = 15) -> list[EpipolarTile]:
+                   min_tile_px: int = 128, lsm_half_size: int | None = 15, profile_px: float | None = 16.0,
+                   holdout: bool = True) -> list[EpipolarTile]:
     """The pair's epipolar tiles (see the module docstring).
 
     Parameters
@@ -160,6 +166,15 @@ def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, height
         The tie points of the pointing correction are refined by least-squares matching with templates of
         ``2 lsm_half_size + 1`` px (:func:`lsm_ties`), each with its precision, and an outlier test; None: the
         NCC-refined SIFT points as they are, the shift their median.
+    profile_px : float or None
+        With least-squares tie points, the pair's pointing error is fitted over all tiles together
+        (:func:`~geoortho.stereo.pointing.pair_pointing`): a shift per tile and a profile along image 2's columns
+        (knots every ``profile_px`` columns: an error of the sensors' geometry along the detector line, the same
+        in every row); None: a shift per tile only (s2p's correction).
+    holdout : bool
+        Also each tile's held-out tie points' residuals (``pointing["holdout_*"]``: every point checked against a
+        correction fitted without it and without the points whose templates overlap it), for the model and for a
+        shift per tile only (``holdout_shift_only_*``).
     """
     g1, g2 = _grey(image1, valid1), _grey(image2, valid2)
     pair_range = tuple(float(v) for v in heights) if heights is not None else _pair_range(g1, g2, model1, model2,
@@ -168,6 +183,11 @@ def epipolar_tiles(image1, image2, model1, model2, *, tile_px: int = 512, height
     for w in _windows(g1.shape, tile_px):
         tiles += epipolar_tile(g1, g2, model1, model2, w, pair_range, margin_m=margin_m, min_ties=min_ties,
                                max_vertical_px=max_vertical_px, min_tile_px=min_tile_px, lsm_half_size=lsm_half_size)
+    if lsm_half_size is not None and (profile_px or holdout):
+        from .pointing import pair_pointing
+
+        tiles = pair_pointing(tiles, knot_px=profile_px, span=(0.0, float(g2.shape[1])), holdout=holdout,
+                              min_ties=min_ties, buffer_px=2 * lsm_half_size + 1)
     return tiles
 
 
@@ -187,6 +207,13 @@ def tiles_summary(tiles) -> dict:
             out.update({"worst_tile_shift_se_px": float(max(p["shift_se_px"] for p in corr)),
                         "outliers": int(sum(p["outliers"] for p in corr)),
                         "sigma_v_median_px": float(np.median([p["sigma_v_median_px"] for p in corr]))})
+        for key in ("holdout", "holdout_shift_only"):  # independent tie points: the fair check
+            if all(f"{key}_p95_abs_px" in p for p in corr):
+                out.update({f"worst_tile_{key}_median_abs_px": float(max(p[f"{key}_median_abs_px"] for p in corr)),
+                            f"worst_tile_{key}_p95_abs_px": float(max(p[f"{key}_p95_abs_px"] for p in corr))})
+        if any(p.get("profile") for p in corr):
+            out["profile_range_px"] = [float(min(p["profile_range_px"][0] for p in corr)),
+                                       float(max(p["profile_range_px"][1] for p in corr))]
     return out
 
 
@@ -212,7 +239,7 @@ def _tile_points(g1, g2, model1, model2, tile: EpipolarTile, refine: bool, valid
                  sgm_options):
     rows, cols = tile.shape1[0], max(tile.shape1[1], tile.shape2[1])
     left, vl = resample_tile(np.nan_to_num(g1), tile.A1, (rows, cols), valid=valid1)
-    right, vr = resample_tile(np.nan_to_num(g2), tile.A2, (rows, cols), valid=valid2)
+    right, vr = resample_tile(np.nan_to_num(g2), tile.A2, (rows, cols), valid=valid2, profile=tile.profile)
     c0, r0, nc, nr = tile.window  # only the tile's own pixels of image 1 (tiles do not overlap there)
     v, u = np.mgrid[0:rows, 0:cols] + 0.5
     x1, y1 = apply_affine(np.linalg.inv(tile.A1), u, v)
