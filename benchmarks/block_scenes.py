@@ -31,11 +31,9 @@ def toledo(n_images=None):
 def synthetic_block(n: int, work: Path):
     """A rendered synthetic block of ``n`` 400 x 300 images (cached in ``work``), cameras perturbed by 0.5 m and 0.3
     degrees, with its GCP file and a check-point file; ``(images, extra CLI arguments)``."""
-    import numpy as np
-
     sys.path.insert(0, str(ROOT))
     from geoortho.synthetic import SceneConfig, make_scene, write_scene
-    from geoortho_frame.readers import read_camera_json, write_camera_json
+    from geoortho.synthetic.perturb import perturbed_cameras
 
     folder = work / f"synthetic-{n}"
     done = folder / "ready.json"
@@ -45,25 +43,10 @@ def synthetic_block(n: int, work: Path):
                                     workers=len(os.sched_getaffinity(0)), n_check=40, n_gcp=12,
                                     truth_resolution_m=0.2))
         paths = write_scene(sc, folder / "scene")
-        rng = np.random.default_rng(3)
         start = folder / "start"
         start.mkdir()
-        images = []
-        for name, path in sorted(paths["images"].items()):
-            dst = start / f"{name}.tif"
-            shutil.copy(path, dst)
-            m = read_camera_json(path.replace(".tif", ".camera.json"))
-            d = np.r_[rng.uniform(-0.5, 0.5, 3), np.radians(rng.uniform(-0.3, 0.3, 3))]
-            write_camera_json(m.with_parameters(d).nominal(), start / f"{name}.camera.json", image=dst.name)
-            images.append(str(dst))
-        out = folder / "scene"
-        checks = {ln.split(",")[0]: ln.strip().split(",")[1:] for ln in (out / "check.csv").read_text().splitlines()[1:]}
-        rows = ["# crs: " + json.loads((out / "scene.json").read_text())["crs"], "id,x,y,z,image,col,row,kind"]
-        for ln in (out / "observations.csv").read_text().splitlines()[1:]:
-            pid, kind, image, col, row = ln.strip().split(",")
-            if kind == "check":
-                rows.append(",".join([pid, *checks[pid], image + ".tif", col, row, "check"]))
-        (folder / "checks.csv").write_text("\n".join(rows) + "\n")
+        images = perturbed_cameras(paths["images"], start)
+        shutil.copy(paths["check_control"], folder / "checks.csv")
         done.write_text(json.dumps({"images": images, "dsm": str(paths["dsm"]), "gcp": str(paths["gcp_list"])}))
     d = json.loads(done.read_text())
     extra = ["--dem", d["dsm"], "--dem-vertical", "ellipsoid", "--gcp", d["gcp"], "--gcp-sigma", "0.02,0.02",

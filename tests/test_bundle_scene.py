@@ -6,13 +6,14 @@ takes most of a minute, so the test is ``-m slow``.
 """
 
 import json
-import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from geoortho.cli import build_cli
+from geoortho.synthetic.perturb import perturbed_cameras
 
 pytestmark = pytest.mark.slow
 
@@ -26,36 +27,9 @@ def scene(tmp_path_factory):
     return sc, write_scene(sc, out), out
 
 
-def _perturb(scene, folder):
-    from geoortho_frame.readers import read_camera_json, write_camera_json
-
-    rng = np.random.default_rng(3)
-    images = []
-    for name, path in sorted(scene[1]["images"].items()):
-        dst = folder / f"{name}.tif"
-        shutil.copy(path, dst)
-        m = read_camera_json(path.replace(".tif", ".camera.json"))
-        d = np.r_[rng.uniform(-0.5, 0.5, 3), np.radians(rng.uniform(-0.3, 0.3, 3))]
-        write_camera_json(m.with_parameters(d).nominal(), folder / f"{name}.camera.json", image=dst.name)
-        images.append(str(dst))
-    return images
-
-
-def _checks_csv(scene, path):
-    out = scene[2]
-    checks = {ln.split(",")[0]: ln.strip().split(",")[1:] for ln in (out / "check.csv").read_text().splitlines()[1:]}
-    rows = ["# crs: " + json.loads((out / "scene.json").read_text())["crs"], "id,x,y,z,image,col,row,kind"]
-    for ln in (out / "observations.csv").read_text().splitlines()[1:]:
-        pid, kind, image, col, row = ln.strip().split(",")
-        if kind == "check":
-            rows.append(",".join([pid, *checks[pid], image + ".tif", col, row, "check"]))
-    path.write_text("\n".join(rows) + "\n")
-    return path
-
-
 def test_cli_block_on_a_rendered_scene(scene, tmp_path):
-    images = _perturb(scene, tmp_path)
-    checks = _checks_csv(scene, tmp_path / "checks.csv")
+    images = perturbed_cameras(scene[1]["images"], tmp_path)
+    checks = Path(scene[1]["check_control"])
     out = tmp_path / "adjusted"
     r = CliRunner().invoke(build_cli(), [
         "adjust", *images, "--dem", str(scene[1]["dsm"]), "--dem-vertical", "ellipsoid", "--gcp",
