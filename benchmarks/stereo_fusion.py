@@ -20,31 +20,15 @@ Times are wall seconds on whatever machine runs it (the load average is printed)
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
 import time
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
-
-SCENE = dict(width=320, height=240, focal_px=480, workers=1, seed=3, supersample=1, radiometry=False, n_gcp=0,
-             n_check=0)
-
-
-def _arrays(scene):
-    names = sorted(scene.images)
-    return ([scene.images[k] for k in names], [scene.models[k] for k in names], [scene.valid[k] for k in names])
-
-
-def _truth_on(scene, grid):
-    x, y = grid.xy()
-    r, c = scene.terrain.grid.rowcol(x.ravel(), y.ravel())
-    t = map_coordinates(scene.terrain.dsm, [r - 0.5, c - 0.5], order=1, mode="nearest").reshape(grid.shape)
-    return t, scene.terrain.building_mask_on(grid)
+from geoortho.synthetic.stereo_scenes import scene_arrays, stereo_scene, truth_on  # noqa: E402
 
 
 def _stats(err, ok, open_ground):
@@ -57,10 +41,9 @@ def _stats(err, ok, open_ground):
 
 def fusion_scene(n_images: int, cap: int) -> dict:
     from geoortho.stereo.fusion import fused_dsm
-    from geoortho.synthetic import make_scene
 
-    scene = make_scene(n_images=n_images, **SCENE)
-    images, models, valids = _arrays(scene)
+    scene = stereo_scene(n_images)
+    images, models, valids = scene_arrays(scene)
     out = {"images": n_images, "max_pairs_per_image": cap, "runs": []}
     for fusion in ("points", "dsms"):
         for weighting in ("none", "base_to_height"):
@@ -69,7 +52,7 @@ def fusion_scene(n_images: int, cap: int) -> dict:
             dsm, summary = fused_dsm(images, models, valids=valids, fusion=fusion, weighting=weighting,
                                      max_pairs_per_image=cap, pair_dsms=per_pair)
             wall = time.perf_counter() - t0
-            truth, buildings = _truth_on(scene, dsm.grid)
+            truth, buildings = truth_on(scene, dsm.grid)
             err = np.abs(dsm.height - truth)
             ok = np.isfinite(err)
             run = {"fusion": fusion, "weighting": weighting, "wall_s": wall, **_stats(err, ok, ~buildings),
@@ -83,25 +66,6 @@ def fusion_scene(n_images: int, cap: int) -> dict:
                                      "fused_on_its_cells": _stats(err, own & ok, ~buildings)})
             out["runs"].append(run)
     return out
-
-
-def _tower_terrain(make_terrain, side_m=3.0, tall_m=30.0):
-    from geoortho.synthetic.terrain import Building
-
-    def make(spec):
-        t = make_terrain(spec)
-        x, y = t.grid.xy()
-        cx, cy = 332_100.0, 7_399_900.0
-        b = Building(cx - side_m / 2, cy - side_m / 2, cx + side_m / 2, cy + side_m / 2, 0.0, tall_m)
-        b = dataclasses.replace(b, roof_h_m=float(t.dtm[b.contains(x, y)].max()) + tall_m)
-        keep = tuple(o for o in t.buildings if not (o.xmin < b.xmax + 2 and o.xmax > b.xmin - 2
-                                                    and o.ymin < b.ymax + 2 and o.ymax > b.ymin - 2))
-        dsm = t.dtm.copy()
-        for o in keep + (b,):
-            dsm[o.contains(x, y)] = o.roof_h_m
-        return dataclasses.replace(t, dsm=dsm, buildings=keep + (b,))
-
-    return make
 
 
 def _coarse_dem(terrain, k, how):
@@ -120,17 +84,10 @@ def _coarse_dem(terrain, k, how):
 
 
 def tower_scene() -> dict:
-    import geoortho.synthetic.scene as scene_module
     from geoortho.stereo.pipeline import stereo_dsm
-    from geoortho.synthetic import make_scene
 
-    real = scene_module.make_terrain
-    scene_module.make_terrain = _tower_terrain(real)
-    try:
-        scene = make_scene(n_images=2, **SCENE)
-    finally:
-        scene_module.make_terrain = real
-    images, models, valids = _arrays(scene)
+    scene = stereo_scene(2, tower=True)
+    images, models, valids = scene_arrays(scene)
     roof = scene.terrain.buildings[-1]
     out = {"roof_h_m": roof.roof_h_m, "runs": []}
     dems = [("tie points", None), ("DEM: the true DSM (0.25 m posts), margin 5 m", scene.terrain.surface())]
@@ -143,7 +100,7 @@ def tower_scene() -> dict:
         wall = time.perf_counter() - t0
         x, y = dsm.grid.xy()
         inside = roof.contains(x, y)
-        truth, buildings = _truth_on(scene, dsm.grid)
+        truth, buildings = truth_on(scene, dsm.grid)
         err = np.abs(dsm.height - truth)
         ok = np.isfinite(err)
         out["runs"].append({"ranges": name, "wall_s": wall, "disparity_range": s["disparity_range"],

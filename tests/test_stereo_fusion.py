@@ -1,72 +1,34 @@
 """Multi-pair stereo (``geoortho.stereo.fusion``) and DEM-predicted disparity ranges (``geoortho.stereo.ranges``),
 against the synthetic scenes' true DSMs; the command line's pairs, reasons and one-line errors."""
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
 import rasterio
-from scipy.ndimage import map_coordinates
 
 from geoortho.cli import main
-
-SCENE = dict(width=320, height=240, focal_px=480, workers=1, seed=3, supersample=1, radiometry=False, n_gcp=0,
-             n_check=0)
-
-
-def _arrays(scene):
-    names = sorted(scene.images)
-    return ([scene.images[k] for k in names], [scene.models[k] for k in names], [scene.valid[k] for k in names])
-
-
-def _truth_on(scene, grid):
-    x, y = grid.xy()
-    r, c = scene.terrain.grid.rowcol(x.ravel(), y.ravel())
-    t = map_coordinates(scene.terrain.dsm, [r - 0.5, c - 0.5], order=1, mode="nearest").reshape(grid.shape)
-    return t, scene.terrain.building_mask_on(grid)
+from geoortho.synthetic.stereo_scenes import scene_arrays, stereo_scene, truth_on
 
 
 @pytest.fixture(scope="module")
 def triplet(tmp_path_factory):
     """Three images along one strip (70 % forward overlap): pairs 0-1, 1-2 (base/height 0.15) and 0-2 (0.29)."""
-    from geoortho.synthetic import make_scene, write_scene
+    from geoortho.synthetic import write_scene
 
-    scene = make_scene(n_images=3, **SCENE)
+    scene = stereo_scene(3)
     out = tmp_path_factory.mktemp("triplet")
     write_scene(scene, out)
     return scene, sorted((out / "images").glob("*.tif"))
-
-
-def _tower_terrain(make_terrain, side_m=3.0, tall_m=30.0):
-    from geoortho.synthetic.terrain import Building
-
-    def make(spec):
-        t = make_terrain(spec)
-        x, y = t.grid.xy()
-        cx, cy = 332_100.0, 7_399_900.0  # the block's centre: in both images
-        b = Building(cx - side_m / 2, cy - side_m / 2, cx + side_m / 2, cy + side_m / 2, 0.0, tall_m)
-        b = dataclasses.replace(b, roof_h_m=float(t.dtm[b.contains(x, y)].max()) + tall_m)
-        keep = tuple(o for o in t.buildings if not (o.xmin < b.xmax + 2 and o.xmax > b.xmin - 2
-                                                    and o.ymin < b.ymax + 2 and o.ymax > b.ymin - 2))
-        dsm = t.dtm.copy()
-        for o in keep + (b,):
-            dsm[o.contains(x, y)] = o.roof_h_m
-        return dataclasses.replace(t, dsm=dsm, buildings=keep + (b,))
-
-    return make
 
 
 @pytest.fixture(scope="module")
 def tower(tmp_path_factory):
     """A pair whose scene has a 3 x 3 m tower 30 m tall (a third of the flying height) in the middle: too small for
     the tie points to see, so outside their height range."""
-    import geoortho.synthetic.scene as scene_module
-    from geoortho.synthetic import make_scene, write_scene
+    from geoortho.synthetic import write_scene
 
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(scene_module, "make_terrain", _tower_terrain(scene_module.make_terrain))
-        scene = make_scene(n_images=2, **SCENE)
+    scene = stereo_scene(2, tower=True)
     out = tmp_path_factory.mktemp("tower")
     write_scene(scene, out)
     return scene, sorted((out / "images").glob("*.tif")), out / "dsm.tif"
@@ -147,7 +109,7 @@ def test_select_pairs_of_the_triplet(triplet):
     from geoortho.stereo.fusion import scene_height, select_pairs
 
     scene, _ = triplet
-    images, models, valids = _arrays(scene)
+    images, models, valids = scene_arrays(scene)
     h0 = scene_height(models, images=images, valids=valids)
     assert abs(h0 - scene.config.ground_h_m) < 3.0
     pairs = select_pairs(models, h0)
@@ -175,11 +137,11 @@ def test_fused_triplet_more_complete_and_no_less_accurate(triplet):
     from geoortho.stereo.fusion import fused_dsm
 
     scene, _ = triplet
-    images, models, valids = _arrays(scene)
+    images, models, valids = scene_arrays(scene)
     per_pair = []
     dsm, summary = fused_dsm(images, models, valids=valids, pair_dsms=per_pair)
     assert summary["fusion"] == "points" and summary["pairs_used"] == 3 and len(per_pair) == 3
-    truth, buildings = _truth_on(scene, dsm.grid)
+    truth, buildings = truth_on(scene, dsm.grid)
     err = np.abs(dsm.height - truth)
     ok = np.isfinite(err)
     best = max(int(np.isfinite(d.height).sum()) for _, d in per_pair)
@@ -220,7 +182,7 @@ def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_p
 
     scene, paths, dem_path = tower
     roof = scene.terrain.buildings[-1]
-    images, models, valids = _arrays(scene)
+    images, models, valids = scene_arrays(scene)
     plain, s_plain = stereo_dsm(*images, *models, valid1=valids[0], valid2=valids[1], resolution_m=0.4)
     out = tmp_path / "dsm.tif"
     code, stdout, err = _run(capsys, *paths, "-o", out, "--res", "0.4", "--dem", dem_path, "--dem-vertical",

@@ -215,13 +215,16 @@ def _render_one(args):
     return r.image, r.valid, r.top_h_m
 
 
-def make_scene(config: SceneConfig | None = None, *, progress=None, **overrides) -> Scene:
+def make_scene(config: SceneConfig | None = None, *, progress=None, edit_terrain=None, **overrides) -> Scene:
     """Build a scene in memory (keyword arguments override fields of ``config``).
 
     Parameters
     ----------
     progress : callable, optional
         ``progress(stage, done, total)`` as images are rendered.
+    edit_terrain : callable, optional
+        ``edit_terrain(terrain) -> Terrain``: applied to the generated terrain before anything is rendered on it
+        (a test's own building: :func:`geoortho.synthetic.stereo_scenes.with_tower`). Not recorded in the config.
     """
     cfg = dataclasses.replace(config or SceneConfig(), **overrides)
     cameras = drone_block(cfg.centre_xy, cfg.crs, cfg.ground_h_m, n_images=cfg.n_images, width=cfg.width,
@@ -229,6 +232,8 @@ def make_scene(config: SceneConfig | None = None, *, progress=None, **overrides)
                           forward_overlap=cfg.forward_overlap, side_overlap=cfg.side_overlap,
                           tilt_sigma_deg=cfg.tilt_sigma_deg, seed=cfg.seed)
     terrain = make_terrain(scene_terrain_spec(cfg, cameras))
+    if edit_terrain is not None:
+        terrain = edit_terrain(terrain)
     truth = truth_ortho(terrain, resolution_m=cfg.truth_resolution_m or cfg.gsd_m / 2)
     surface = terrain.surface()
     from ..plugins import load_plugins
