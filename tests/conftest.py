@@ -43,3 +43,16 @@ def need(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"test data file missing: {path}")
     return path
+
+
+@pytest.fixture(scope="module")
+def batch_block(tmp_path_factory):
+    """The synthetic block the batch tests run whole jobs on (``tests/test_batch.py``, ``tests/test_batch_stereo.py``):
+    seed 5, four 240 x 180 images, 8 GCPs and 16 check points, rendered and written once per test module.
+    ``(scene, the paths write_scene wrote, the folder holding its ``scene/``)``."""
+    from geoortho.synthetic.scene import SceneConfig, make_scene, write_scene
+
+    sc = make_scene(SceneConfig(seed=5, n_images=4, width=240, height=180, supersample=1, workers=1, n_check=16,
+                                n_gcp=8))
+    out = tmp_path_factory.mktemp("batch-scene")
+    return sc, write_scene(sc, out / "scene"), out

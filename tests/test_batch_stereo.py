@@ -19,13 +19,9 @@ from geoortho.batch.stereo import EXTRAPOLATED, HOLE_FILLED, MEASURED, fill_hole
 
 
 @pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    from geoortho.synthetic.scene import SceneConfig, make_scene, write_scene
-
-    sc = make_scene(SceneConfig(seed=5, n_images=4, width=240, height=180, supersample=1, workers=1, n_check=16,
-                                n_gcp=8))
-    out = tmp_path_factory.mktemp("stereo-scene")
-    return sc, write_scene(sc, out / "scene"), out
+def scene(batch_block):
+    """The batch tests' synthetic block (tests/conftest.py)."""
+    return batch_block
 
 
 def _job(scene, folder: Path, **over) -> Path:
