@@ -1,10 +1,16 @@
 """A folder of image features keyed by the image's content and the detector's options.
 
 ``FeatureCache(folder)`` stores one ``<key>.npz`` per image (keypoint positions and descriptors), where the key is a
-BLAKE2 hash of the pixel values (NaN mask included), the feature method, the keypoint budget and a format version.
-So a rerun, or a batch resumed after an interruption, reads the features back instead of detecting them again, and a
-changed image or option never reuses stale ones. Files are written to a temporary name and renamed: two runs sharing
-the folder at once, or an interrupted write, never leave a partial file under a key.
+BLAKE2 hash of the pixel values (NaN mask included), the feature method, the keypoint budget, a format version and
+the versions of geoortho and OpenCV that detected them. So a rerun, or a batch resumed after an interruption, reads
+the features back instead of detecting them again, and a changed image, option or detector never reuses stale ones.
+Files are written to a temporary name and renamed: two runs sharing the folder at once, or an interrupted write,
+never leave a partial file under a key.
+
+The key is the pixels, not the file: two images whose pixels are the same (a copy under another name, the same
+pixels in another compression) share one entry, and that is right, because detection sees nothing but the pixels
+and the options (not the path, the sensor model or the other images of the block). The same values in another
+dtype are another key (the cheap, conservative choice; the CLI reads every image as float64, so it never arises there).
 
 The CLI keeps the cache in ``OUTDIR/.cache/features`` (``geoortho adjust IMAGE... -o OUTDIR``).
 """
@@ -18,15 +24,24 @@ import numpy as np
 
 from .features import Features
 
-#: Bumped whenever detection changes in a way that makes old files wrong.
+#: Bumped whenever detection or the file's layout changes between releases (a new geoortho or OpenCV version is a
+#: miss by itself).
 FORMAT_VERSION = 1
 
 
+def _detector_versions() -> str:
+    import cv2
+
+    from .. import __version__
+
+    return f"geoortho {__version__}|opencv {cv2.__version__}"
+
+
 def image_key(image, *, method: str, max_features: int) -> str:
-    """Hex key of an image's pixels (any dtype; NaN = no data) and the detector options."""
+    """Hex key of an image's pixels (any dtype; NaN = no data), the detector options and the detector's versions."""
     a = np.ascontiguousarray(image)
     h = hashlib.blake2b(digest_size=20)
-    h.update(f"v{FORMAT_VERSION}|{method}|{int(max_features)}|{a.dtype.str}|{a.shape}".encode())
+    h.update(f"v{FORMAT_VERSION}|{_detector_versions()}|{method}|{int(max_features)}|{a.dtype.str}|{a.shape}".encode())
     h.update(a.view(np.uint8).reshape(-1))
     return h.hexdigest()
 
