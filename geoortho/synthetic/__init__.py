@@ -10,7 +10,8 @@ Modules: :mod:`~.terrain` (DTM, DSM with buildings, an in-memory surface), :mod:
 :mod:`~.camera` (an exact pinhole in ECEF), :mod:`~.block` (drone block, satellite camera and its fitted RPC),
 :mod:`~.render` (ray casting through any sensor model), :mod:`~.points` (control and check points and their
 observations), :mod:`~.compare` (misregistration against the truth by phase correlation), :mod:`~.scene` (all of it,
-and the files).
+and the files); for tests and benchmarks: :mod:`~.perturb` (perturbed starting cameras for an adjustment) and
+:mod:`~.stereo_scenes` (the small multi-pair stereo scenes).
 """
 
 from .block import camera_pose, drone_block, satellite_camera, satellite_rpc
