@@ -12,13 +12,19 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .body import WGS84, Ellipsoid
-from .dem import DEM, ConstantHeight, open_dem
 from .errors import GeoorthoError
-from .grid import GeoGrid
 from .hookspecs import hookimpl
-from .plugins import load_plugins, open_sensor
-from .sensor import Derivatives, Parameter, SensorModel, Status
+
+#: The API's names, each imported from its module on first use (PEP 562): ``import geoortho``, and the command line
+#: that imports it, load neither numpy, rasterio, pyproj nor the plugins until something asks for them.
+_LAZY = {
+    "DEM": "dem", "ConstantHeight": "dem", "open_dem": "dem",
+    "Derivatives": "sensor", "Parameter": "sensor", "SensorModel": "sensor", "Status": "sensor",
+    "Ellipsoid": "body", "WGS84": "body",
+    "GeoGrid": "grid",
+    "load_plugins": "plugins", "open_sensor": "plugins",
+    "orthorectify": "ortho",
+}
 
 __all__ = [
     "DEM",
@@ -40,15 +46,20 @@ __all__ = [
 
 
 def __getattr__(name):
-    # The ortho engine (OpenCV, thread pools) loads on first use, so `import geoortho` and the CLI start fast.
-    # Subpackages (geoortho.ortho, geoortho.mosaic, ...) are importable as attributes too.
-    if name == "orthorectify":
-        from .ortho import orthorectify
-
-        return orthorectify
+    # The API's names and the ortho engine (OpenCV, thread pools) load on first use, so `import geoortho` and the CLI
+    # start fast. Subpackages (geoortho.ortho, geoortho.mosaic, ...) are importable as attributes too.
     import importlib
+
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
     import importlib.util
 
     if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
         return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'geoortho' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

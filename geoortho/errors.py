@@ -110,3 +110,7 @@ class GeoorthoWarning(UserWarning):
 
 class FitWarning(GeoorthoWarning):
     """A fit is possible but poorly supported by its data (too few points, ill-conditioned)."""
+
+
+class PluginWarning(GeoorthoWarning):
+    """A plugin works but part of what it registered was not taken (a command named like a built-in one)."""

@@ -20,13 +20,14 @@ import json
 import os
 import sys
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
 import pluggy
 
 from . import hookspecs
-from .errors import AmbiguousModelError, InputFileError, PluginError, UnsupportedModelError
+from .errors import AmbiguousModelError, InputFileError, PluginError, PluginWarning, UnsupportedModelError
 
 ENTRY_POINT_GROUP = "geoortho"
 ENV_DISABLE = "GEOORTHO_DISABLE_PLUGINS"
@@ -58,6 +59,9 @@ class PluginInfo:
     hooks: list[str] = field(default_factory=list)
     error: str | None = None
     disabled: bool = False
+    #: What the plugin registered that was not taken, in words (a command named like a built-in or an earlier
+    #: plugin's command); the plugin itself works.
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -180,12 +184,24 @@ class Registry:
         return model
 
     def add_commands(self, cli) -> None:
-        """Let every plugin add its commands to ``cli`` (``register_commands``); a failing plugin is marked broken."""
+        """Let every plugin add its commands to ``cli`` (``register_commands``); a failing plugin is marked broken.
+
+        A command name belongs to whoever takes it first (``geoortho``'s group refuses the others and lists them in
+        its ``refused``): a plugin's command named like a built-in or an earlier plugin's is not added, the plugin
+        gets a note in :attr:`PluginInfo.warnings` and a :class:`~geoortho.errors.PluginWarning` is issued.
+        """
+        refused = getattr(cli, "refused", None)
         for info, plugin in self._loaded():
+            before = len(refused) if refused is not None else 0
             try:
                 self._only(plugin, "register_commands")(cli=cli)
             except Exception as exc:  # a plugin's broken command must not take the CLI down
                 info.error = f"register_commands: {_describe(exc)}"
+            for name in (refused or [])[before:]:
+                note = (f"command {name!r} not added: the name is taken by a built-in command or an earlier plugin "
+                        "(rename the plugin's command)")
+                info.warnings.append(note)
+                warnings.warn(f"plugin {info.name}: {note}", PluginWarning, stacklevel=2)
 
     # -- loading ---------------------------------------------------------------------------------------------------
 

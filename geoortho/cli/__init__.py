@@ -1,7 +1,12 @@
 """The ``geoortho`` command line.
 
-Each command lives in its own module ``geoortho/cli/cmd_<name>.py`` exposing ``command``; plugins add more through the
-``register_commands`` hook. Errors end the program with one line on standard error and the exit codes of
+Each command lives in its own module ``geoortho/cli/cmd_<name>.py`` exposing ``command``, imported only when that
+command runs (``geoortho --help`` imports them all); plugins add more through the ``register_commands`` hook, loaded
+only when a command needs the registry or a name is not built in. A command name belongs to whoever takes it first:
+the built-in commands, then the plugins in the order they load; a plugin command named like one already there is not
+added (:class:`~geoortho.errors.PluginWarning`, and ``geoortho plugins`` shows it), so ``geoortho mosaic`` always
+runs the built-in, whether or not the plugins were loaded (as GDAL keeps its built-in drivers over plugins of the same
+name). Errors end the program with one line on standard error and the exit codes of
 :mod:`geoortho.cli.boundary` (2 for bad input and unwritable outputs, 130/143 for SIGINT/SIGTERM), without a
 traceback unless ``--debug`` (or ``GEOORTHO_DEBUG=1``) is given.
 """
@@ -9,22 +14,35 @@ traceback unless ``--debug`` (or ``GEOORTHO_DEBUG=1``) is given.
 from __future__ import annotations
 
 import importlib
-import pkgutil
+import os
 import sys
 
 import click
 
-from ..plugins import load_plugins
+from .. import __version__
 
 
 class _LazyGroup(click.Group):
     """A group whose built-in commands are imported only when used (``--help`` imports them all), and whose
-    plugins (with a :class:`_DeferredRegistry`) load when a command asks for them or a name is not built in."""
+    plugins (with a :class:`_DeferredRegistry`) load when a command asks for them or a name is not built in.
+
+    ``add_command`` (what a plugin's ``register_commands`` calls, directly or through ``@cli.command``) refuses a
+    name a built-in command or an earlier plugin holds: the name is appended to ``refused`` and the group is left as
+    it was (the registry reports it: :meth:`geoortho.plugins.Registry.add_commands`).
+    """
 
     def __init__(self, *args, lazy: dict[str, str], deferred=None, **kwargs):
         super().__init__(*args, **kwargs)
         self._lazy = lazy
         self._deferred = deferred
+        self.refused: list[str] = []
+
+    def add_command(self, cmd, name=None):
+        name = name or cmd.name
+        if name in self._lazy or name in self.commands:
+            self.refused.append(name)
+            return
+        super().add_command(cmd, name)
 
     def list_commands(self, ctx):
         if self._deferred is not None:
@@ -34,7 +52,7 @@ class _LazyGroup(click.Group):
     def get_command(self, ctx, name):
         if name not in self.commands and name in self._lazy:
             module = importlib.import_module(self._lazy[name])
-            self.add_command(module.command, name)
+            super().add_command(module.command, name)
         elif name not in self.commands and self._deferred is not None:
             self._deferred.get()
         return self.commands.get(name)
@@ -50,6 +68,8 @@ class _DeferredRegistry:
 
     def get(self):
         if self._registry is None:
+            from ..plugins import load_plugins  # pluggy and the entry-point scan only now
+
             self._registry = load_plugins()
             if self.group is not None:
                 self._registry.add_commands(self.group)
@@ -63,8 +83,8 @@ class _DeferredRegistry:
 
 def _builtin_commands() -> dict[str, str]:
     """Command name -> module, for every ``cmd_<name>.py`` here (underscores in names become hyphens)."""
-    return {info.name[4:].replace("_", "-"): f"{__name__}.{info.name}"
-            for info in pkgutil.iter_modules(__path__) if info.name.startswith("cmd_")}
+    names = {n[:-3] for d in __path__ for n in os.listdir(d) if n.startswith("cmd_") and n.endswith(".py")}
+    return {n[4:].replace("_", "-"): f"{__name__}.{n}" for n in names}
 
 
 def build_cli(registry=None) -> click.Group:
@@ -75,7 +95,7 @@ def build_cli(registry=None) -> click.Group:
 
     @click.group(cls=_LazyGroup, lazy=_builtin_commands(), deferred=deferred,
                  context_settings={"help_option_names": ["-h", "--help"]})
-    @click.version_option(package_name="geoortho")
+    @click.version_option(__version__, package_name="geoortho")  # not importlib.metadata's (20 ms): tested equal
     @click.option("--debug", is_flag=True, expose_value=False,
                   help="Show tracebacks and held-back warnings (also GEOORTHO_DEBUG=1; may stand anywhere).")
     @click.pass_context

@@ -6,7 +6,6 @@ import json
 
 import click
 
-from ..mosaic import MosaicConfig, mosaic
 from .options import creation_options, overwrite_option, res_option, threads_option
 
 
@@ -61,6 +60,7 @@ def command(registry, orthos, output, seamlines, blend, balance, dsm, seam_mode,
     of the mosaic grid, a warning says so. Memory is bounded by --max-seam-pixels (the seam grid) and --tile-size
     x --threads, not by the mosaic's size; progress (seam blocks refined, tiles rendered) goes to standard error.
     """
+    from ..mosaic import MosaicConfig, mosaic  # the engine loads only to run (``--help`` does not need it)
     from ..mosaic.parallel import StderrProgress
 
     config = MosaicConfig(blend=blend, feather_width_px=feather_width, levels=levels, balance=balance,

@@ -10,8 +10,6 @@ from dataclasses import dataclass
 
 import click
 
-from ..dem import open_dem
-
 
 def require_folder(path) -> None:
     """An output folder: absent (it is made) or a folder; else InputFileError (checked before the work)."""
@@ -41,6 +39,8 @@ def terrain_options(f):
     def wrapper(*args, height_m, dem_paths, dem_vertical, geoid_grid, dem_resampling, **kwargs):
         terrain = None
         if dem_paths or height_m is not None:
+            from ..dem import open_dem  # rasterio and pyproj only for a command given terrain
+
             terrain = open_dem(list(dem_paths) or None, height_m=height_m, vertical=dem_vertical,
                                geoid_grid=geoid_grid, resampling=dem_resampling)
         elif dem_vertical or geoid_grid:

@@ -433,7 +433,7 @@ def _maybe_open(path, **profile):
 
 def _codec_defaults(co: dict, dtype) -> None:
     """The ortho's codec rule for the mosaic too: the predictor of the data type, DEFLATE at level 4 (unless given)."""
-    from ..ortho.output import LEVELS, PREDICTED, predictor
+    from ..codecs import LEVELS, PREDICTED, predictor
 
     codec = co["COMPRESS"].lower()
     if codec in PREDICTED:
