@@ -87,5 +87,6 @@ def register_commands(cli):
 
     ``cli`` is the top-level :class:`click.Group`; call ``cli.add_command(command)``. A command receives the plugin
     registry as its click context object (``@click.pass_obj``). Every implementation is called; one that raises is
-    reported as broken and the other commands stay.
+    reported as broken and the other commands stay. A name already taken (a built-in command, or an earlier plugin's)
+    is not replaced: the command is left out with a :class:`~geoortho.errors.PluginWarning`.
     """
