@@ -55,3 +55,21 @@ def test_the_package_s_names_still_resolve():
     assert set(geoortho.__all__) <= set(dir(geoortho))
     with pytest.raises(AttributeError):
         geoortho.no_such_name  # noqa: B018
+
+
+def test_a_mosaic_imports_neither_scipy_nor_plugins_nor_the_ortho_engine(tmp_path):
+    """The default mosaic (graph cut on a DSM, gain balance, multiband, quality measures) runs on numpy, rasterio,
+    pyproj, OpenCV and PyMaxflow: SciPy's filters come from geoortho.mosaic.filters and the C feature transform
+    (SciPy's own only without the extension), no plugin loads without --model, and the COG codec rules come without
+    the ortho engine. The seamline GeoPackage (pyogrio) is left out here with --no-seamlines."""
+    from geoortho.mosaic import distance
+    from geoortho.mosaic.testscene import make_block
+
+    paths = make_block(shape=(120, 180), layout=(2, 2), n_buildings=6, seed=3).write(tmp_path / "scene")
+    code, mods = imported("mosaic", *paths["orthos"], "-o", tmp_path / "m.tif", "--dsm", paths["dsm"], "-q",
+                          "--no-seamlines")
+    assert code == 0
+    expected = {"numpy", "rasterio", "pyproj", "cv2", "importlib.metadata", "geoortho.mosaic"}  # pyproj's own
+    if not distance.NATIVE:
+        expected.add("scipy")
+    assert mods == expected

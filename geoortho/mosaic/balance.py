@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import ConfigError
+from . import filters  # scipy.ndimage's values, without importing SciPy
 
 MAX_SAMPLES_PER_PAIR = 20000
 #: Shared by all pairs of a large block, at least MIN_SAMPLES_PER_PAIR each: memory is about 2.4 kB per pair and band
@@ -72,9 +72,9 @@ def overlap_samples(layers, *, max_samples: int = MAX_SAMPLES_PER_PAIR, smooth_p
     for ly in layers:
         v = ly.valid.astype(np.float32)
         if smooth_px > 1:
-            w = ndimage.uniform_filter(v, smooth_px)
-            d = np.stack([ndimage.uniform_filter(b * v, smooth_px) for b in ly.data]) / np.maximum(w, 1e-6)
-            ok = ndimage.binary_erosion(ly.valid, iterations=smooth_px // 2, border_value=0)
+            w = filters.uniform_filter(v, smooth_px)
+            d = np.stack([filters.uniform_filter(b * v, smooth_px) for b in ly.data]) / np.maximum(w, 1e-6)
+            ok = filters.binary_erosion(ly.valid, smooth_px // 2)
         else:
             d, ok = ly.data, ly.valid
         smoothed.append((d, ok))

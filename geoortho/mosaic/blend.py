@@ -22,10 +22,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from ..errors import ConfigError
-from .distance import edt32
+from .distance import edt32, nearest_indices
 
 MODES = ("none", "feather", "multiband")
 
@@ -192,7 +191,7 @@ def _fill_outside(out, valid):
     """Fill pixels outside ``valid`` with the nearest valid pixel's value (so pyramids do not bleed zeros)."""
     if valid.all() or not valid.any():
         return out
-    idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    idx = nearest_indices(~valid)
     return out[:, idx[0], idx[1]]
 
 
@@ -255,6 +254,8 @@ def feather_plain(images: dict) -> tuple[np.ndarray, np.ndarray]:
     first = next(iter(images.values()))[0]
     num = np.zeros_like(first, dtype=np.float32)
     den = np.zeros(first.shape[1:], np.float32)
+    from scipy import ndimage  # a baseline for comparisons, not the mosaic's path
+
     for d, v in images.values():
         w = ndimage.distance_transform_edt(v).astype(np.float32)
         num += d * w

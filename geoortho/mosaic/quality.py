@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy import ndimage
+
+from . import filters  # scipy.ndimage's values, without importing SciPy
 
 
 @dataclass(frozen=True)
@@ -141,10 +142,28 @@ def _seam_edges(lab):
 
 def _side_mean(x, side, size):
     """Mean of ``x`` (bands, rows, cols) over the pixels of ``side`` within a box; NaN where none."""
-    w = ndimage.uniform_filter(side.astype(np.float64), size)
-    s = np.stack([ndimage.uniform_filter(np.where(side, band, 0.0), size) for band in x])
+    w = filters.uniform_filter(side.astype(np.float64), size)
+    s = np.stack([filters.uniform_filter(np.where(side, band, 0.0), size) for band in x])
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(w > 1e-9, s / w, np.nan)
+
+
+def _boxes(lab: np.ndarray) -> dict:
+    """``label -> (row slice, column slice)``: the bounding box of every label >= 0 of ``lab`` (what
+    ``scipy.ndimage.find_objects(lab + 1)`` gives, by label)."""
+    flat = np.flatnonzero(lab.ravel() >= 0)
+    if flat.size == 0:
+        return {}
+    labs = lab.ravel()[flat]
+    r, c = np.divmod(flat, lab.shape[1])
+    n = int(labs.max()) + 1
+    lo = np.full((2, n), np.iinfo(np.int64).max, np.int64)
+    hi = np.full((2, n), -1, np.int64)
+    for k, v in enumerate((r, c)):
+        np.minimum.at(lo[k], labs, v)
+        np.maximum.at(hi[k], labs, v)
+    return {i: (slice(int(lo[0, i]), int(hi[0, i]) + 1), slice(int(lo[1, i]), int(hi[1, i]) + 1))
+            for i in range(n) if hi[0, i] >= 0}
 
 
 def seam_steps(mosaic: np.ndarray, valid: np.ndarray, labels: np.ndarray, radius_px: int = 3,
@@ -181,7 +200,7 @@ def seam_steps(mosaic: np.ndarray, valid: np.ndarray, labels: np.ndarray, radius
     # Each label's side means on its own bounding box grown by radius + 1 (every edge it is on lies within one
     # pixel of it; the boxes around those edges stay inside), sampled at its edges: memory is one label's box at a
     # time, not a grid per label.
-    objects = ndimage.find_objects(lab + 1)
+    objects = _boxes(lab)
     for i in np.unique(np.r_[pa, pb]):
         sl = tuple(slice(max(0, a.start - radius_px - 1), min(n, a.stop + radius_px + 1))
                    for a, n in zip(objects[i], lab.shape))
@@ -271,11 +290,13 @@ def effective_labels(mosaic: np.ndarray, images: dict, *, smooth_px: int = 7) ->
     lab = np.full(m.shape[1:], -1, np.int32)
     for i, (d, v) in images.items():
         diff = np.abs(np.asarray(d, np.float32) - m).mean(axis=0)
-        diff = ndimage.uniform_filter(diff, smooth_px)
+        diff = filters.uniform_filter(diff, smooth_px)
         diff[~v] = np.inf
         better = diff < best
         best[better] = diff[better]
         lab[better] = i
+    from scipy import ndimage  # for other tools' mosaics (benchmarks), not the mosaic's own path
+
     return ndimage.median_filter(lab, size=3)
 
 

@@ -20,9 +20,9 @@ import threading
 import numpy as np
 import rasterio
 from rasterio.windows import Window
-from scipy import ndimage
 
 from . import seams as _seams
+from .distance import nearest_indices
 from .engine import read_patch
 from .inputs import GDAL_IO
 
@@ -116,7 +116,7 @@ def _nadir_up(ly: _seams.Layer, rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
     if bad.all():
         return np.full(nadir.shape, 10.0, np.float32)
     if bad.any():  # pixels valid at full resolution only (footprint edges): the nearest finite value
-        idx = ndimage.distance_transform_edt(bad, return_distances=False, return_indices=True)
+        idx = nearest_indices(bad)
         nadir = nadir[idx[0], idx[1]]
     return nadir.astype(np.float32)
 

@@ -24,10 +24,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import ConfigError
-from .distance import edt64
+from . import filters  # scipy.ndimage's values, without importing SciPy
+from .distance import edt64, nearest_indices
 from .mincut import min_cut
 
 
@@ -180,11 +180,11 @@ def height_above_ground(dsm: np.ndarray, ground_window_px: int) -> np.ndarray:
         return np.zeros(dsm.shape, np.float32)
     filled = dsm
     if holes.any():
-        idx = ndimage.distance_transform_edt(holes, return_distances=False, return_indices=True)
+        idx = nearest_indices(holes)
         filled = dsm[tuple(idx)]
     size = max(3, int(ground_window_px) | 1)
-    ground = ndimage.maximum_filter(ndimage.minimum_filter(filled, size=size), size=size)
-    ground = ndimage.uniform_filter(ground, size=max(3, size // 4))
+    ground = filters.maximum_filter(filters.minimum_filter(filled, size), size)
+    ground = filters.uniform_filter(ground, max(3, size // 4))
     hag = np.clip(filled - ground, 0, None)
     hag[holes] = 0
     return hag.astype(np.float32)
@@ -199,10 +199,10 @@ def compute_features(layers: list[Layer], scale: float | None = None) -> float:
     for ly in layers:
         norm = ly.data / scale
         mean = norm.mean(axis=0)
-        gx = ndimage.sobel(mean, axis=1) / 8.0
-        gy = ndimage.sobel(mean, axis=0) / 8.0
+        gx = filters.sobel(mean, 1) / 8.0
+        gy = filters.sobel(mean, 0) / 8.0
         # gradients are unreliable next to invalid pixels
-        edge = ~ndimage.binary_erosion(ly.valid, iterations=1, border_value=0)
+        edge = ~filters.binary_erosion(ly.valid, 1)
         gx[edge] = 0
         gy[edge] = 0
         ly.features = np.concatenate([norm, 2.0 * gx[None], 2.0 * gy[None]]).astype(np.float32)

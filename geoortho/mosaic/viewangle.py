@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 import pyproj
-from scipy import ndimage
 
 from ..crs import transform_xy
 from ..grid import GeoGrid
@@ -67,4 +66,6 @@ def view_angle_deg(model, grid: GeoGrid, *, height_m=None, step_px: int = 16) ->
     fr = np.interp(np.arange(rows), r, np.arange(r.size))
     fc = np.interp(np.arange(cols), c, np.arange(c.size))
     gr, gc = np.meshgrid(fr, fc, indexing="ij")
+    from scipy import ndimage  # only with sensor models: the mosaic's default path imports no SciPy
+
     return ndimage.map_coordinates(coarse, [gr, gc], order=1, mode="nearest").astype(np.float32)

@@ -28,7 +28,6 @@ import rasterio.errors
 from rasterio.enums import Resampling
 from rasterio.warp import reproject
 from rasterio.windows import Window
-from scipy import ndimage
 
 from ..errors import ConfigError, InputFileError
 from ..grid import GeoGrid
@@ -218,6 +217,8 @@ def seam_layer(quality: QualitySet, index: int, window: GeoGrid, row_off: int, c
     occ = q.read(_band("occluded"), window, row_off, col_off, full_grid=full, resampling=Resampling.average)
     hidden = np.nan_to_num(occ, nan=0.0) > 0
     reach = max(1, int(np.ceil(NEAR_HIDDEN_PX / factor)))
+    from scipy import ndimage  # only for quality layers: the mosaic's default path imports no SciPy
+
     near = ndimage.binary_dilation(hidden, iterations=reach) if hidden.any() else hidden
     nadir = None
     if with_angle:
