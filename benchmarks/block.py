@@ -342,7 +342,7 @@ def _colmap_python() -> str:
     return sys.executable if importlib.util.find_spec("pycolmap") else "/tmp/colmap-venv/bin/python"
 
 
-def main(argv=None):
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--toledo", action="store_true", help="the Toledo DJI block (47 images)")
     ap.add_argument("--synthetic", default="", help="comma list of synthetic block sizes, e.g. 50,100,200,400")
@@ -380,7 +380,11 @@ def main(argv=None):
                     help="run nothing: print the tables of earlier runs' --json files (runs of different sizes started "
                          "together: the synthetic sizes of all of them, and the exponents over them)")
     ap.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
     if args.all:
         args.toledo = True
         args.synthetic = args.synthetic or "50,100,200,400"

@@ -230,7 +230,35 @@ def oty_cmd(oty, src, outdir, dsm, grid):
             "--out-dir", str(outdir), "--overwrite", str(src)]
 
 
-def main(argv=None):
+def _print_ratios(results, k):
+    """The ratios of K's rows: geoortho against each peer, the occlusion and quality runs and the COGs against
+    plain geoortho and gdalwarp."""
+    mine = [r for r in results if r["k"] == k and r["tool"] == "geoortho"]
+    if mine:
+        for r in results:
+            if r["k"] == k and r["tool"] != "geoortho":
+                me = mine[0]
+                print(f"  geoortho / {r['tool']}: {me['mpx_per_s'] / r['mpx_per_s']:.1f}x wall-clock throughput "
+                      # a peer's in-run time is its wall time, except geoortho-numpy's (both without start-up)
+                      f"(in-run {(r['in_run_seconds'] if r['in_run_seconds'] == r['in_run_seconds'] else r['seconds']) / me['in_run_seconds']:.1f}x), "
+                      f"{me['mpx_per_cpu_s'] / r['mpx_per_cpu_s']:.1f}x per CPU second")
+    for occ in (r for r in results if r["k"] == k and r["tool"] in ("geoortho-occlusion", "geoortho-quality")):
+        if mine:
+            me = mine[0]
+            print(f"  {occ['tool']} / geoortho: {occ['seconds'] / me['seconds']:.2f}x wall time (in-run "
+                  f"{occ['in_run_seconds'] / me['in_run_seconds']:.2f}x), {occ['cpu_s'] / me['cpu_s']:.2f}x CPU "
+                  f"time; peak {occ['peak_rss_mb']:.0f} MB (goal at K = 8: <= 1.5x wall time, < 1 GB)")
+    for cog in (r for r in results if r["k"] == k and r["tool"].startswith("geoortho-cog")):
+        for peer in (r for r in results if r["k"] == k and r["tool"].startswith("gdalwarp")):
+            print(f"  {cog['tool']} / {peer['tool']}: {cog['mpx_per_s'] / peer['mpx_per_s']:.1f}x wall-clock "
+                  f"throughput, {cog['mpx_per_cpu_s'] / peer['mpx_per_cpu_s']:.1f}x per CPU second; file "
+                  f"{cog['size_mb'] / peer['size_mb']:.2f} x the peer's")
+    if mine:
+        print(f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: wall-clock figures are only "
+              f"comparable within one run)")
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--k", type=int, nargs="+", default=[1, 4, 8])
     ap.add_argument("--workdir", default="/tmp/geoortho-bench-ortho")
@@ -243,7 +271,11 @@ def main(argv=None):
     ap.add_argument("--json", default=None, help="Also write the results as JSON here.")
     ap.add_argument("--repeat", type=int, default=1,
                     help="Runs per tool and K; the medians of wall, CPU and peak memory are printed (default 1).")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
 
     import geoortho
 
@@ -314,29 +346,7 @@ def main(argv=None):
                   f" ({n} px)")
             if engine == engine:
                 print(f"  {'':15s} in-run {engine:.2f} s {out_mpx / engine:7.2f} Mpx/s (without Python start-up)")
-        mine = [r for r in results if r["k"] == k and r["tool"] == "geoortho"]
-        if mine:
-            for r in results:
-                if r["k"] == k and r["tool"] != "geoortho":
-                    me = mine[0]
-                    print(f"  geoortho / {r['tool']}: {me['mpx_per_s'] / r['mpx_per_s']:.1f}x wall-clock throughput "
-                          # a peer's in-run time is its wall time, except geoortho-numpy's (both without start-up)
-                          f"(in-run {(r['in_run_seconds'] if r['in_run_seconds'] == r['in_run_seconds'] else r['seconds']) / me['in_run_seconds']:.1f}x), "
-                          f"{me['mpx_per_cpu_s'] / r['mpx_per_cpu_s']:.1f}x per CPU second")
-        for occ in (r for r in results if r["k"] == k and r["tool"] in ("geoortho-occlusion", "geoortho-quality")):
-            if mine:
-                me = mine[0]
-                print(f"  {occ['tool']} / geoortho: {occ['seconds'] / me['seconds']:.2f}x wall time (in-run "
-                      f"{occ['in_run_seconds'] / me['in_run_seconds']:.2f}x), {occ['cpu_s'] / me['cpu_s']:.2f}x CPU "
-                      f"time; peak {occ['peak_rss_mb']:.0f} MB (goal at K = 8: <= 1.5x wall time, < 1 GB)")
-        for cog in (r for r in results if r["k"] == k and r["tool"].startswith("geoortho-cog")):
-            for peer in (r for r in results if r["k"] == k and r["tool"].startswith("gdalwarp")):
-                print(f"  {cog['tool']} / {peer['tool']}: {cog['mpx_per_s'] / peer['mpx_per_s']:.1f}x wall-clock "
-                      f"throughput, {cog['mpx_per_cpu_s'] / peer['mpx_per_cpu_s']:.1f}x per CPU second; file "
-                      f"{cog['size_mb'] / peer['size_mb']:.2f} x the peer's")
-        if mine:
-            print(f"  (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: wall-clock figures are only "
-                  f"comparable within one run)")
+        _print_ratios(results, k)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return results

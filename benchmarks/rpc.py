@@ -130,6 +130,60 @@ def agreement(n=100_000):
         print(f"{name.rsplit('/', 1)[-1][:34]:<34s} {fwd:20.2e} {inv:20.2e} {int((~ok).sum()):10d} {fit:10.1e}")
 
 
+def _ground_to_image(tr, rpc, lon, lat, h, engines, args):
+    """GDAL's RPC transformer against geoortho.rpc.project on every engine and thread count, interleaved."""
+    from rasterio.transform import TransformDirection
+
+    from geoortho.rpc import project
+
+    n = lon.size
+    fns = {
+        "GDAL RPCTransformer.rowcol": lambda: tr.rowcol(lon, lat, h),
+        "GDAL RPCTransformer._transform":
+            lambda: tr._transform(lon, lat, h, transform_direction=TransformDirection.reverse),
+    }
+    for eng in engines:
+        for k in args.threads:
+            fns[f"project {eng} threads={k}"] = lambda k=k, eng=eng: project(rpc, lon, lat, h, threads=k,
+                                                                             engine=eng)
+    res = _interleaved(fns, args.repeat)
+    print("\nground to image                         wall median          CPU median")
+    for name, (wall, cpu) in res.items():
+        print(f"  {name:<36s} {wall * 1e3:8.2f} ms {n / wall / 1e6:7.2f} Mpt/s  {cpu * 1e3:8.2f} ms")
+    g_wall, g_cpu = res["GDAL RPCTransformer.rowcol"]
+    for eng in engines:
+        ours = {k: v for k, v in res.items() if k.startswith(f"project {eng} ")}
+        best = min(ours, key=lambda k: ours[k][0])
+        one = ours.get(f"project {eng} threads=1", ours[best])
+        print(f"  ratio GDAL rowcol / project {eng}: wall {g_wall / ours[best][0]:.1f}x ({best.rsplit(' ', 1)[1]}), "
+              f"wall {g_wall / one[0]:.1f}x and CPU {g_cpu / one[1]:.1f}x with one thread; goal >= 10x")
+
+
+def _image_to_ground(tr, rpc, col, row, h, args):
+    """GDAL's RPC transformer against geoortho.rpc.localize on up to 200,000 points."""
+    from rasterio.transform import TransformDirection
+
+    from geoortho.rpc import localize
+
+    n = col.size
+    m = min(n, 200_000)
+    sub = slice(0, m)
+    res = _interleaved({
+        "GDAL RPCTransformer.xy (0.1 px)": lambda: tr.xy(row[sub] - 0.5, col[sub] - 0.5, h[sub], offset="center"),
+        "geoortho.rpc.localize (1e-10 px)": lambda: localize(rpc, col[sub], row[sub], h[sub]),
+    }, args.repeat)
+    lon2, lat2, st = localize(rpc, col[sub], row[sub], h[sub])
+    good = st == 0
+    bc, br = tr._transform(lon2[good], lat2[good], h[sub][good], transform_direction=TransformDirection.reverse)
+    err = np.hypot(bc - col[sub][good], br - row[sub][good])
+    print(f"\nimage to ground ({m} points)                wall median          CPU median")
+    for name, (wall, cpu) in res.items():
+        print(f"  {name:<36s} {wall * 1e3:8.2f} ms {m / wall / 1e6:7.2f} Mpt/s  {cpu * 1e3:8.2f} ms")
+    (gw, gc_), (ow, oc) = res.values()
+    print(f"  ratio GDAL / geoortho: wall {gw / ow:.1f}x, CPU {gc_ / oc:.1f}x; {good.mean() * 100:.2f} % solved, "
+          f"GDAL's ground to image of them returns the pixel to {err.max():.1e} px")
+
+
 def main(argv=None):
     if argv is None and "--agreement" in sys.argv[1:]:
         agreement()
@@ -145,7 +199,7 @@ def main(argv=None):
     from rasterio.transform import RPCTransformer, TransformDirection
 
     import geoortho
-    from geoortho.rpc import localize, numba_available, project
+    from geoortho.rpc import numba_available, project
     from geoortho_rpc.writers import _rasterio_rpc
 
     if not os.path.exists(args.model):
@@ -186,43 +240,8 @@ def main(argv=None):
         else:
             print("numba does not import here: numpy engine only")
 
-        fns = {
-            "GDAL RPCTransformer.rowcol": lambda: tr.rowcol(lon, lat, h),
-            "GDAL RPCTransformer._transform":
-                lambda: tr._transform(lon, lat, h, transform_direction=TransformDirection.reverse),
-        }
-        for eng in engines:
-            for k in args.threads:
-                fns[f"project {eng} threads={k}"] = lambda k=k, eng=eng: project(rpc, lon, lat, h, threads=k,
-                                                                                 engine=eng)
-        res = _interleaved(fns, args.repeat)
-        print("\nground to image                         wall median          CPU median")
-        for name, (wall, cpu) in res.items():
-            print(f"  {name:<36s} {wall * 1e3:8.2f} ms {n / wall / 1e6:7.2f} Mpt/s  {cpu * 1e3:8.2f} ms")
-        g_wall, g_cpu = res["GDAL RPCTransformer.rowcol"]
-        for eng in engines:
-            ours = {k: v for k, v in res.items() if k.startswith(f"project {eng} ")}
-            best = min(ours, key=lambda k: ours[k][0])
-            one = ours.get(f"project {eng} threads=1", ours[best])
-            print(f"  ratio GDAL rowcol / project {eng}: wall {g_wall / ours[best][0]:.1f}x ({best.rsplit(' ', 1)[1]}), "
-                  f"wall {g_wall / one[0]:.1f}x and CPU {g_cpu / one[1]:.1f}x with one thread; goal >= 10x")
-
-        m = min(n, 200_000)
-        sub = slice(0, m)
-        res = _interleaved({
-            "GDAL RPCTransformer.xy (0.1 px)": lambda: tr.xy(row[sub] - 0.5, col[sub] - 0.5, h[sub], offset="center"),
-            "geoortho.rpc.localize (1e-10 px)": lambda: localize(rpc, col[sub], row[sub], h[sub]),
-        }, args.repeat)
-        lon2, lat2, st = localize(rpc, col[sub], row[sub], h[sub])
-        good = st == 0
-        bc, br = tr._transform(lon2[good], lat2[good], h[sub][good], transform_direction=TransformDirection.reverse)
-        err = np.hypot(bc - col[sub][good], br - row[sub][good])
-        print(f"\nimage to ground ({m} points)                wall median          CPU median")
-        for name, (wall, cpu) in res.items():
-            print(f"  {name:<36s} {wall * 1e3:8.2f} ms {m / wall / 1e6:7.2f} Mpt/s  {cpu * 1e3:8.2f} ms")
-        (gw, gc_), (ow, oc) = res.values()
-        print(f"  ratio GDAL / geoortho: wall {gw / ow:.1f}x, CPU {gc_ / oc:.1f}x; {good.mean() * 100:.2f} % solved, "
-              f"GDAL's ground to image of them returns the pixel to {err.max():.1e} px")
+        _ground_to_image(tr, rpc, lon, lat, h, engines, args)
+        _image_to_ground(tr, rpc, col, row, h, args)
     finally:
         tr.close()
 
