@@ -79,15 +79,7 @@ def overlap_samples(layers, *, max_samples: int = MAX_SAMPLES_PER_PAIR, smooth_p
             d, ok = ly.data, ly.valid
         smoothed.append((d, ok))
     out = {}
-    pairs = []
-    for i, a in enumerate(layers):
-        for j in range(i + 1, len(layers)):
-            b = layers[j]
-            r0, c0 = max(a.row_off, b.row_off), max(a.col_off, b.col_off)
-            r1 = min(a.row_off + a.shape[0], b.row_off + b.shape[0])
-            c1 = min(a.col_off + a.shape[1], b.col_off + b.shape[1])
-            if r1 > r0 and c1 > c0:
-                pairs.append((i, j, r0, c0, r1, c1))
+    pairs = _overlapping_boxes(layers)
     max_samples = max(MIN_SAMPLES_PER_PAIR, min(max_samples, MAX_SAMPLES_TOTAL // max(1, len(pairs))))
     for i, j, r0, c0, r1, c1 in pairs:
         a, b = layers[i], layers[j]
@@ -107,6 +99,19 @@ def overlap_samples(layers, *, max_samples: int = MAX_SAMPLES_PER_PAIR, smooth_p
     return out
 
 
+def _overlapping_boxes(layers) -> list[tuple[int, int, int, int, int, int]]:
+    """``(i, j, r0, c0, r1, c1)``: the pairs ``i < j`` of layers whose boxes overlap, in order, and the overlap."""
+    box = np.array([(ly.row_off, ly.col_off, ly.row_off + ly.shape[0], ly.col_off + ly.shape[1]) for ly in layers],
+                   np.int64).reshape(-1, 4)
+    r0 = np.maximum(box[:, None, 0], box[None, :, 0])
+    c0 = np.maximum(box[:, None, 1], box[None, :, 1])
+    r1 = np.minimum(box[:, None, 2], box[None, :, 2])
+    c1 = np.minimum(box[:, None, 3], box[None, :, 3])
+    i, j = np.nonzero(np.triu((r1 > r0) & (c1 > c0), 1))
+    return list(zip(i.tolist(), j.tolist(), r0[i, j].tolist(), c0[i, j].tolist(), r1[i, j].tolist(),
+                    c1[i, j].tolist()))
+
+
 def solve(samples: dict, images: int, bands: int, *, prior: float = 1e-6, reject_sigma: float = 3.0) -> Correction:
     """Least-squares gains and offsets from overlap samples (see the module docstring).
 
@@ -124,19 +129,12 @@ def solve(samples: dict, images: int, bands: int, *, prior: float = 1e-6, reject
     if not samples or images == 1:
         return Correction(gain, offset)
     for band in range(bands):
-        pairs = {k: (v[0][band].astype(np.float64), v[1][band].astype(np.float64)) for k, v in samples.items()}
-        scale = np.median(np.abs(np.concatenate([np.r_[a[::7], b[::7]] for a, b in pairs.values()]))) or 1.0
-        pairs = {k: (a / scale, b / scale) for k, (a, b) in pairs.items()}
+        pairs = _Pairs.of(samples, band)
+        scale = np.median(np.abs(np.concatenate(pairs.every(7)))) or 1.0  # a median: the order does not matter
+        pairs = pairs.scaled(scale)
         sol = _solve_band(pairs, images, prior)
         for _ in range(1 if reject_sigma else 0):
-            kept = {}
-            for (i, j), (a, b) in pairs.items():
-                r = sol[2 * i] * a + sol[2 * i + 1] - sol[2 * j] * b - sol[2 * j + 1]
-                mad = 1.4826 * np.median(np.abs(r - np.median(r))) or np.inf
-                ok = np.abs(r - np.median(r)) <= reject_sigma * mad
-                if ok.sum() >= 16:
-                    kept[(i, j)] = (a[ok], b[ok])
-            pairs = kept
+            pairs = pairs.kept(_inliers(pairs, sol, reject_sigma))
             sol = _solve_band(pairs, images, prior)
         g, o = sol[0::2], sol[1::2] * scale
         # Re-express the gauge on the images' responses: with x_i = a_i t + b_i (a_i = 1/g_i, b_i = -o_i/g_i),
@@ -149,26 +147,22 @@ def solve(samples: dict, images: int, bands: int, *, prior: float = 1e-6, reject
     return Correction(gain, offset)
 
 
-def _solve_band(pairs, images, prior):
+def _solve_band(pairs: "_Pairs", images, prior):
     """Normal equations of every pair (4 x 4 blocks), the prior and the exact gauge, solved sparse beyond
     :data:`MAX_DENSE_UNKNOWNS` unknowns: time and memory grow with the number of pairs, not the square of the
     number of images."""
     n = 2 * images
-    rows, cols, vals = [], [], []
-    for (i, j), (a, b) in pairs.items():
-        w = 1.0 / a.size
-        # residual = [a, 1, -b, -1] . [g_i, o_i, g_j, o_j]
-        idx = np.array([2 * i, 2 * i + 1, 2 * j, 2 * j + 1])
-        sa, sb, sab = a.sum(), b.sum(), (a * b).sum()
-        M = np.array([
-            [(a * a).sum(), sa, -sab, -sa],
-            [sa, a.size, -sb, -a.size],
-            [-sab, -sb, (b * b).sum(), sb],
-            [-sa, -a.size, sb, b.size],
-        ]) * w
-        rows.append(np.repeat(idx, 4))
-        cols.append(np.tile(idx, 4))
-        vals.append(M.ravel())
+    # per pair: residual = [a, 1, -b, -1] . [g_i, o_i, g_j, o_j]; each pair's sums are numpy's pairwise sums of
+    # its own values (a row of a block of the pairs of that size: the same bits as one sum per pair)
+    saa, sa, sab, sbb, sb = np.zeros((5, pairs.sizes.size))
+    for rows, at in pairs.blocks():
+        a, b = pairs.a[at], pairs.b[at]
+        saa[rows], sa[rows], sab[rows] = (a * a).sum(axis=1), a.sum(axis=1), (a * b).sum(axis=1)
+        sbb[rows], sb[rows] = (b * b).sum(axis=1), b.sum(axis=1)
+    m = pairs.sizes.astype(np.float64)
+    M = np.stack([saa, sa, -sab, -sa, sa, m, -sb, -m, -sab, -sb, sbb, sb, -sa, -m, sb, m], axis=1) * (1.0 / m)[:, None]
+    idx = np.stack([2 * pairs.i, 2 * pairs.i + 1, 2 * pairs.j, 2 * pairs.j + 1], axis=1)
+    rows, cols, vals = [np.repeat(idx, 4, axis=1).ravel()], [np.tile(idx, (1, 4)).ravel()], [M.ravel()]
     # the prior on the diagonal; exact gauge, mean gain 1 and mean offset 0 (Lagrange multipliers, rows n, n + 1)
     k = np.arange(n)
     g = np.full(images, 1.0 / images)
@@ -197,3 +191,80 @@ def _solve_band(pairs, images, prior):
     if not np.all(np.isfinite(sol)):  # singular (cannot happen with the prior): the least-squares answer
         sol = np.linalg.lstsq(K, f, rcond=None)[0]
     return sol[:n]
+
+
+class _Pairs:
+    """One band's overlap samples of every pair, stored end to end (float64): ``a[starts[k]:starts[k] + sizes[k]]``
+    and ``b[...]`` are pair ``k``'s, between images ``i[k]`` and ``j[k]``."""
+
+    def __init__(self, a, b, sizes, i, j):
+        self.a, self.b = a, b
+        self.sizes = np.asarray(sizes, np.int64)
+        self.starts = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(np.int64)
+        self.i, self.j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+
+    @classmethod
+    def of(cls, samples: dict, band: int) -> "_Pairs":
+        keys = list(samples)
+        a = [samples[k][0][band] for k in keys]
+        b = [samples[k][1][band] for k in keys]
+        cat = (lambda xs: np.concatenate(xs).astype(np.float64)) if keys else (lambda xs: np.zeros(0))
+        return cls(cat(a), cat(b), [x.size for x in a], [k[0] for k in keys], [k[1] for k in keys])
+
+    def blocks(self):
+        """``(pairs, index)`` for each distinct pair size ``n``: the pairs of that size and the ``(len(pairs), n)``
+        indices of their samples, so one call per size does what one call per pair would (row by row)."""
+        return _blocks(self.sizes, self.starts)
+
+    def every(self, step: int):
+        """Every ``step``-th sample of each pair, from its first: ``a[::step]`` and ``b[::step]`` of all pairs."""
+        pos = np.arange(self.a.size) - np.repeat(self.starts, self.sizes)
+        keep = pos % step == 0
+        return self.a[keep], self.b[keep]
+
+    def scaled(self, scale: float) -> "_Pairs":
+        return _Pairs(self.a / scale, self.b / scale, self.sizes, self.i, self.j)
+
+    def group(self) -> np.ndarray:
+        """The pair of each sample."""
+        return np.repeat(np.arange(self.sizes.size), self.sizes)
+
+    def kept(self, ok: np.ndarray, min_count: int = 16) -> "_Pairs":
+        """The samples where ``ok``, in pairs keeping at least ``min_count`` of them (the others dropped)."""
+        n = np.bincount(self.group()[ok], minlength=self.sizes.size) if ok.size else np.zeros(self.sizes.size, int)
+        keep = n >= min_count
+        ok = ok & np.repeat(keep, self.sizes)
+        return _Pairs(self.a[ok], self.b[ok], n[keep], self.i[keep], self.j[keep])
+
+
+def _blocks(sizes, starts):
+    for n in np.unique(sizes).tolist():
+        rows = np.flatnonzero(sizes == n)
+        yield rows, starts[rows][:, None] + np.arange(n)
+
+
+def group_medians(values: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+    """``np.median`` of each group of ``values`` stored end to end (``sizes[k]`` values each, all > 0), to the bit:
+    the middle value, or the mean of the two middle ones, found by one ``np.partition`` per distinct group size
+    (instead of one ``np.median`` call per group); NaN for a group holding a NaN, as ``np.median`` gives."""
+    sizes = np.asarray(sizes, np.int64)
+    out = np.zeros(sizes.size)
+    for rows, at in _blocks(sizes, np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)):
+        block = values[at]
+        n = block.shape[1]
+        lo, hi = (n - 1) // 2, n // 2
+        part = np.partition(block, [lo, hi], axis=1)
+        med = part[:, lo] if lo == hi else (part[:, lo] + part[:, hi]) / 2.0
+        out[rows] = np.where(np.isnan(block).any(axis=1), np.nan, med)
+    return out
+
+
+def _inliers(pairs: _Pairs, sol: np.ndarray, reject_sigma: float) -> np.ndarray:
+    """Samples within ``reject_sigma`` robust sigmas (1.4826 MAD; infinite when the MAD is 0) of their pair's
+    median residual: for each pair, ``|r - median(r)| <= reject_sigma * 1.4826 * median(|r - median(r)|)``."""
+    gi, gj = np.repeat(pairs.i, pairs.sizes), np.repeat(pairs.j, pairs.sizes)
+    r = sol[2 * gi] * pairs.a + sol[2 * gi + 1] - sol[2 * gj] * pairs.b - sol[2 * gj + 1]
+    dev = np.abs(r - np.repeat(group_medians(r, pairs.sizes), pairs.sizes))
+    mad = 1.4826 * group_medians(dev, pairs.sizes)
+    mad[mad == 0] = np.inf
+    return dev <= reject_sigma * np.repeat(mad, pairs.sizes)
