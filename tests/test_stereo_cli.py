@@ -143,3 +143,41 @@ def test_stereo_refuses_an_image_twice(pair, tmp_path, capsys):
     err = capsys.readouterr().err
     assert exc.value.code == 2 and err.count("\n") == 1 and "an image is given twice" in err
     assert not (tmp_path / "d.tif").exists()
+
+
+def test_stereo_ncc_cost(pair, tmp_path, capsys):
+    """--cost ncc: the NCC matcher (geoortho.stereo.ncc) through the command; its DSM near the truth like
+    census's, and not the same DSM."""
+    from scipy.ndimage import map_coordinates
+
+    dsm = {}
+    for cost in ("census", "ncc"):
+        out, rep = tmp_path / f"{cost}.tif", tmp_path / f"{cost}.json"
+        with pytest.raises(SystemExit) as exc:
+            main(["stereo", str(pair[0]), str(pair[1]), "-o", str(out), "--res", "0.4", "--cost", cost,
+                  "--report", str(rep)])
+        assert exc.value.code == 0, capsys.readouterr().err
+        assert json.loads(rep.read_text())["cost"] == cost
+        with rasterio.open(out) as ds, rasterio.open(pair[0].parent.parent / "dsm.tif") as tr:
+            h = ds.read(1)
+            rows, cols = np.mgrid[0:ds.height, 0:ds.width]
+            t, u = ds.transform, tr.transform
+            x, y = t.c + t.a * (cols.ravel() + 0.5), t.f + t.e * (rows.ravel() + 0.5)
+            truth = map_coordinates(tr.read(1), [(y - u.f) / u.e - 0.5, (x - u.c) / u.a - 0.5], order=1,
+                                    mode="nearest").reshape(h.shape)
+        ok = np.isfinite(h)
+        dsm[cost] = (h, ok.mean(), float(np.median(np.abs(h - truth)[ok])))
+    assert dsm["ncc"][1] > 0.3 and dsm["ncc"][2] < 0.3, dsm["ncc"][1:]
+    assert abs(dsm["ncc"][2] - dsm["census"][2]) < 0.05  # as good as census
+    assert dsm["ncc"][0].shape != dsm["census"][0].shape or not np.array_equal(dsm["ncc"][0], dsm["census"][0],
+                                                                             equal_nan=True)
+
+
+@pytest.mark.parametrize("args, want", [(["--disparity-margin", "-1"], "--disparity-margin must be >= 0 px"),
+                                        (["--ranges", "dem"], "--ranges dem needs --dem")])
+def test_stereo_matching_options_bad_input(pair, tmp_path, capsys, args, want):
+    with pytest.raises(SystemExit) as exc:
+        main(["stereo", str(pair[0]), str(pair[1]), "-o", str(tmp_path / "d.tif"), *args])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and err.startswith("geoortho: error:") and want in err, err
+    assert not (tmp_path / "d.tif").exists()

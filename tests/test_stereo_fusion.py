@@ -223,7 +223,7 @@ def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_p
 # --- the command line's errors -----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("case", ["one_image", "twice", "models", "margin", "cap", "overlap", "dem_missing",
-                                  "dem_vertical", "exists"])
+                                  "dem_vertical", "exists", "ranges_dem", "disparity_margin"])
 def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
     _, paths = triplet
     out = tmp_path / "d.tif"
@@ -237,7 +237,9 @@ def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
             "dem_missing": ([*paths, "--dem", tmp_path / "nope.tif", "--dem-vertical", "ellipsoid"],
                             "nope.tif: DEM file not found"),
             "dem_vertical": ([*paths, "--dem", tower[2]], "state it with --dem-vertical"),
-            "exists": ([*paths], "d.tif")}[case]
+            "exists": ([*paths], "d.tif"),
+            "ranges_dem": ([*paths, "--ranges", "dem"], "--ranges dem needs --dem DEM or --height H"),
+            "disparity_margin": ([*paths, "--disparity-margin", "20"], "--disparity-margin is for a pair")}[case]
     if case == "exists":
         out.write_bytes(b"earlier")
     code, stdout, err = _run(capsys, *args[0], "-o", out)
@@ -331,3 +333,38 @@ def test_satellite_pair_with_a_dem_takes_the_tiles_heights_from_it(data_dir, tmp
     for h0, h1 in summary["tile_heights_from_dem_m"]:
         assert lo - 3.01 <= h0 < h1 <= hi + 3.01
     assert summary["stated_vertical_max_px"] < 0.1 and summary["cells_with_height"] > 20000
+
+
+def test_tower_is_matched_coarse_to_fine_without_a_dem(tower, tmp_path, capsys):
+    """--ranges pyramid over a range wide enough for the tower (the tie points' plus 40 px): the same DSM as one SGM
+    over that whole range (cells, heights, the tower's roof), from a smaller cost volume. Measured: 0.68 of the
+    cost volume, 11 478 cells against 11 293, median difference 0.00003 m, median / p90 |dh| against the truth
+    0.090 / 0.760 m against 0.087 / 0.724 m, the roof matched."""
+    from geoortho.grid import GeoGrid
+    from geoortho.stereo.pipeline import stereo_dsm
+
+    scene, paths, _ = tower
+    roof = scene.terrain.buildings[-1]
+    out = tmp_path / "dsm.tif"
+    code, stdout, err = _run(capsys, *paths, "-o", out, "--res", "0.4", "--ranges", "pyramid",
+                             "--disparity-margin", "40", "--report", tmp_path / "r.json")
+    assert code == 0, err
+    assert "disparities from the x4 level" in stdout and "cost volume" in stdout
+    s = json.loads((tmp_path / "r.json").read_text())
+    with rasterio.open(out) as ds:
+        h = ds.read(1)
+        grid = GeoGrid(scene.terrain.grid.crs, ds.transform, (ds.height, ds.width))
+    images, models, valids = scene_arrays(scene)
+    full, s_full = stereo_dsm(*images, *models, valid1=valids[0], valid2=valids[1], grid=grid, margin_px=40)
+    assert s["ranges"] == "pyramid" and s["tie_disparity_range"] == s_full["tie_disparity_range"]
+    assert s["cost_volume"] < 0.75 * s_full["cost_volume"], (s["cost_volume"], s_full["cost_volume"])
+    truth, _ = truth_on(scene, grid)
+    both = np.isfinite(h) & np.isfinite(full.height)
+    assert abs(np.isfinite(h).sum() / np.isfinite(full.height).sum() - 1) < 0.03
+    assert both.sum() > 0.95 * np.isfinite(full.height).sum()
+    assert np.median(np.abs(h - full.height)[both]) < 0.01
+    e_p, e_f = np.abs(h - truth)[np.isfinite(h)], np.abs(full.height - truth)[np.isfinite(full.height)]
+    assert np.median(e_p) < np.median(e_f) + 0.005 and np.percentile(e_p, 90) < np.percentile(e_f, 90) + 0.05
+    x, y = grid.xy()
+    inside = roof.contains(x, y)
+    assert (np.abs(h[inside] - roof.roof_h_m) < 1.0).sum() >= 0.5 * inside.sum()  # the tower: as with the DEM

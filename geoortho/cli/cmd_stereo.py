@@ -25,7 +25,8 @@ from .options import ModelChoice, check_outputs, overwrite_option, res_option, t
 def _satellite_line(s):
     line = (f"stereo: {s['tiles']} epipolar tiles, stated vertical disparity max {s['stated_vertical_max_px']:.3f} px"
             f"; {s['points']} points, {s['cells_with_height']} of {s['cells']} cells with a height; matched "
-            f"{s['matched_fraction']:.1%} of the rectified pixels")
+            f"{s['matched_fraction']:.1%} of the rectified pixels; ranges {s['ranges']}, cost volume "
+            f"{s['cost_volume'] / 1e6:.1f} M")
     if s.get("tiles_corrected"):
         line += (f"; pointing correction {s['shift_px'][0]:.2f}..{s['shift_px'][1]:.2f} px, tie points after it: "
                  f"worst tile median {s['worst_tile_after_median_abs_px']:.3f} px, p95 "
@@ -86,33 +87,50 @@ def _frame_line(summary):
         line += (f"; disparities from the DEM {summary['disparity_range'][0]}..{summary['disparity_range'][1]} px "
                  f"in {len(r['tiles'])} tiles (tie points: {summary['tie_disparity_range'][0]}.."
                  f"{summary['tie_disparity_range'][1]} px)")
-    return line
+    if "pyramid" in summary:
+        r = summary["pyramid"]
+        line += (f"; disparities from the x{r['factor']} level {summary['disparity_range'][0]}.."
+                 f"{summary['disparity_range'][1]} px in {len(r['tiles'])} tiles, median block width "
+                 f"{r.get('median_width_px', float('nan')):.0f} px (tie points: {summary['tie_disparity_range'][0]}.."
+                 f"{summary['tie_disparity_range'][1]} px)")
+    return line + f"; cost volume {summary['cost_volume'] / 1e6:.1f} M"
 
 
-def _run(images, models, terrain, dem_margin_m, resolution_m, grid_crs, fusion, max_pairs, min_overlap):
-    from ..stereo.fusion import fused_dsm
+def _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_pairs, min_overlap):
+    from ..stereo.fusion import fused_dsm, satellite_pair_dsm
     from ..stereo.pipeline import stereo_dsm
-    from ..stereo.satellite import is_central, satellite_dsm
+    from ..stereo.satellite import is_central
 
     data = [_read(p) for p in images]
     satellite = not all(is_central(m) for m in models)
     if len(images) > 2:
         return "fused", fused_dsm([d for d, _ in data], models, valids=[v for _, v in data], resolution_m=resolution_m,
-                                  crs=grid_crs, dem=terrain, dem_margin_m=dem_margin_m, fusion=fusion,
-                                  max_pairs_per_image=max_pairs, min_overlap=min_overlap)
+                                  crs=grid_crs, dem=terrain, fusion=fusion, max_pairs_per_image=max_pairs,
+                                  min_overlap=min_overlap, **matching)
     (d1, v1), (d2, v2) = data
     if satellite:
-        if terrain is not None:
-            from ..stereo.ranges import dem_epipolar_tiles
-
-            tiles = dem_epipolar_tiles(d1, d2, *models, terrain, valid1=v1, valid2=v2, margin_m=dem_margin_m)
-            dsm, summary = satellite_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
-                                         valid2=v2, tiles=tiles)
-            return "satellite", (dsm, {**summary, "tile_heights_from_dem_m": [list(t.heights) for t in tiles]})
-        return "satellite", satellite_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
-                                          valid2=v2)
+        return "satellite", satellite_pair_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
+                                               valid2=v2, dem=terrain, **matching)
     return "frame", stereo_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1, valid2=v2,
-                               dem=terrain, dem_margin_m=dem_margin_m)
+                               dem=terrain, **matching)
+
+
+def _matching(terrain, ranges, pyramid_factor, cost, dem_margin_m, margin_px, n_images, satellite):
+    """The pairs' matching options (``stereo_dsm``'s, ``satellite_pair_dsm``'s) from the command line's."""
+    if ranges == "dem" and terrain is None:
+        raise ConfigError("--ranges dem needs --dem DEM or --height H", field="--ranges")
+    if margin_px is not None and margin_px < 0:
+        raise ConfigError(f"--disparity-margin must be >= 0 px, got {margin_px}", field="--disparity-margin")
+    out = {"ranges": ranges, "pyramid_factor": pyramid_factor, "dem_margin_m": dem_margin_m,
+           "sgm_options": {"cost": cost}}
+    if margin_px is not None:
+        if satellite:
+            raise ConfigError("--disparity-margin is for frame pairs (satellite tiles' ranges come from heights)",
+                              field="--disparity-margin")
+        if n_images > 2:
+            raise ConfigError("--disparity-margin is for a pair (two images)", field="--disparity-margin")
+        out["margin_px"] = margin_px
+    return out
 
 
 @click.command("stereo")
@@ -128,6 +146,17 @@ def _run(images, models, terrain, dem_margin_m, resolution_m, grid_crs, fusion, 
 @click.option("--dem-margin", "dem_margin_m", type=float, default=5.0, show_default=True, metavar="M",
               help="With --dem/--height: the DEM's heights widened by M metres each side before they are projected "
                    "into disparity ranges.")
+@click.option("--ranges", type=click.Choice(["full", "dem", "pyramid"]), default=None,
+              help="Disparity ranges: the tie points' one for the whole pair (full; the default without --dem), per "
+                   "block from the DEM (dem; the default with --dem/--height), or per block from the pair reduced "
+                   "--pyramid-factor times and matched over the tie points' range (pyramid: coarse to fine).")
+@click.option("--pyramid-factor", type=click.Choice(["2", "4"]), default="4", show_default=True,
+              help="--ranges pyramid: the coarse level's reduction.")
+@click.option("--cost", type=click.Choice(["census", "ncc"]), default="census", show_default=True,
+              help="Matching cost: census 7 x 7 (Hamming) or zero-mean NCC 7 x 7 (lower sub-pixel error, more "
+                   "errors over 1 px, twice the time).")
+@click.option("--disparity-margin", "margin_px", type=int, default=None, metavar="PX",
+              help="Two frame images: widening of the tie points' disparity range on each side (default 4 px).")
 @click.option("--fusion", type=click.Choice(["points", "dsms"]), default=None,
               help="Three or more images: fuse all pairs' points (per-cell median; the default for frame images) or "
                    "the pairs' DSMs (per-cell median with an agreement test; the default, and the only one, for "
@@ -140,24 +169,29 @@ def _run(images, models, terrain, dem_margin_m, resolution_m, grid_crs, fusion, 
               help="Also write the run's summary (rectification report, disparity ranges, pairs, counts) as JSON.")
 @overwrite_option
 @click.pass_obj
-def command(registry, images, output, model_files, manifest, resolution_m, crs, terrain, dem_margin_m, fusion,
-            max_pairs, min_overlap, report_path, overwrite):
+def command(registry, images, output, model_files, manifest, resolution_m, crs, terrain, dem_margin_m, ranges,
+            pyramid_factor, cost, margin_px, fusion, max_pairs, min_overlap, report_path, overwrite):
     """The DSM of two or more frame or satellite (RPC, pushbroom) images from their images and models (rectify,
     census + SGM, triangulate, grid; three or more: pairs chosen from the models, fused).
 
     Writes DSM.tif: band 1 the median height (metres above the ellipsoid; NaN where nothing was matched), band 2
     the point count, band 3 the spread (MAD, metres). --dem DEM (with --dem-vertical / --geoid-grid as for
-    ortho) predicts the disparity ranges from the DEM instead of the tie points alone.
+    ortho) predicts the disparity ranges from the DEM instead of the tie points alone; --ranges pyramid from a
+    coarser level of the pair.
     """
     from ..crs import as_crs
 
     _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap)
     grid_crs = as_crs(crs, what="--crs") if crs is not None else None
     models = _models(registry, list(images), model_files, manifest)
+    from ..stereo.satellite import is_central
+
+    matching = _matching(terrain, ranges, int(pyramid_factor), cost, dem_margin_m, margin_px, len(images),
+                         not all(is_central(m) for m in models))
     outputs = [output] + ([report_path] if report_path else [])
     extra = list(model_files) + ([manifest] if manifest else []) + list(getattr(terrain, "paths", []) or [])
     check_outputs(outputs, inputs=list(images) + extra, overwrite=overwrite)
-    kind, (dsm, summary) = _run(images, models, terrain, dem_margin_m, resolution_m, grid_crs, fusion, max_pairs,
+    kind, (dsm, summary) = _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_pairs,
                                 min_overlap)
     from ..atomic import output_set, write_json
 

@@ -277,7 +277,6 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
     from .calibrated import RectificationError
     from .epipolar_tiles import EpipolarError
     from .pipeline import pair_points
-    from .satellite import satellite_dsm
 
     runs = []
     for k, c in enumerate(chosen):
@@ -285,13 +284,7 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
         va, vb = (None, None) if valids is None else (valids[c.i], valids[c.j])
         try:
             if satellite:
-                tiles = None
-                if options.get("dem") is not None:  # each tile's heights from the DEM (ranges.py)
-                    from .ranges import dem_epipolar_tiles
-
-                    tiles = dem_epipolar_tiles(*args, options["dem"], valid1=va, valid2=vb,
-                                               margin_m=options["dem_margin_m"])
-                out, s = satellite_dsm(*args, grid=grid, valid1=va, valid2=vb, tiles=tiles)
+                out, s = satellite_pair_dsm(*args, grid=grid, valid1=va, valid2=vb, **options)
             else:
                 out, s = pair_points(*args, valid1=va, valid2=vb, **options)
         except (RectificationError, EpipolarError) as e:
@@ -299,7 +292,7 @@ def _run_pairs(images, models, valids, chosen, satellite, grid, options, progres
         else:
             runs.append((c, out, {"points": s["points"], "matched_fraction": s["matched_fraction"],
                                   "median_ray_miss_m": s["median_ray_miss_m"],
-                                  "disparity_range": s.get("disparity_range")}))
+                                  "disparity_range": s.get("disparity_range"), "cost_volume": s.get("cost_volume")}))
         if progress:
             progress("pairs", k + 1, len(chosen))
     return runs
@@ -366,8 +359,8 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
               dem_margin_m: float = 5.0, height_m: float | None = None, fusion: str | None = None,
               max_pairs_per_image: int = 2, min_overlap: float = 0.3, base_to_height=(0.05, 1.0),
               agree_m: float | None = None, min_agree: int = 2, weighting: str = "none",
-              pair_dsms: list | None = None,
-              progress=None) -> tuple[GriddedDSM, dict]:
+              pair_dsms: list | None = None, ranges: str | None = None, pyramid_factor: int = 4,
+              sgm_options=None, progress=None) -> tuple[GriddedDSM, dict]:
     """The DSM of two or more images: pairs chosen, matched and fused (see the module docstring).
 
     Parameters
@@ -396,6 +389,8 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
         it), the cells' heights then weighted medians; or all alike.
     pair_dsms : list, optional
         Each pair's own DSM on the common grid is appended to it (``(PairChoice, GriddedDSM)``).
+    ranges, pyramid_factor, sgm_options :
+        Each pair's matching (:func:`~geoortho.stereo.pipeline.stereo_dsm`, :func:`satellite_pair_dsm`).
     progress : callable, optional
         ``progress("pairs", done, total)``.
 
@@ -421,7 +416,8 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
     if satellite and grid is None:
         res = resolution_m or models[0].gsd_m(height_m=h0)
         grid = _footprint_grid([models[k] for c in chosen for k in (c.i, c.j)], h0, res, crs)
-    options = {"dem": dem, "dem_margin_m": dem_margin_m}
+    options = {"dem": dem, "dem_margin_m": dem_margin_m, "ranges": ranges, "pyramid_factor": pyramid_factor,
+               "sgm_options": sgm_options}
     runs = _run_pairs(images, models, valids, chosen, satellite, grid, options, progress)
     done = [(c, out) for c, out, _ in runs if out is not None]
     if not done:
@@ -438,3 +434,28 @@ def fused_dsm(images, models, *, valids=None, resolution_m: float | None = None,
                "resolution_m": float(abs(dsm.grid.transform.a)),
                "points": int(dsm.count.sum())}
     return dsm, summary
+
+
+def satellite_pair_dsm(image1, image2, model1, model2, *, dem=None, dem_margin_m: float = 5.0,
+                       ranges: str | None = None, pyramid_factor: int = 4, sgm_options=None, **options):
+    """A satellite pair's DSM (:func:`~geoortho.stereo.satellite.satellite_dsm`) with its disparity ranges as
+    ``ranges`` says: each epipolar tile's from its tie points' heights (``"full"``, the default without ``dem``), from
+    the DEM's heights (``"dem"``, the default with it: :func:`~geoortho.stereo.ranges.dem_epipolar_tiles`), or per
+    block inside the tile from the tile reduced ``pyramid_factor`` times (``"pyramid"``; the tiles' heights from the
+    DEM when one is given). ``options``: :func:`~geoortho.stereo.satellite.satellite_dsm`'s (``tiles`` given are
+    used unless the DEM gives them)."""
+    from .pipeline import _ranges
+    from .satellite import satellite_dsm
+
+    ranges = _ranges(ranges, dem)
+    v1, v2 = options.pop("valid1", None), options.pop("valid2", None)
+    tiles, extra = options.pop("tiles", None), {}
+    if dem is not None and ranges != "full":  # each tile's heights from the DEM (ranges.py)
+        from .ranges import dem_epipolar_tiles
+
+        tiles = dem_epipolar_tiles(image1, image2, model1, model2, dem, valid1=v1, valid2=v2, margin_m=dem_margin_m)
+        extra["tile_heights_from_dem_m"] = [list(t.heights) for t in tiles]
+    dsm, summary = satellite_dsm(image1, image2, model1, model2, valid1=v1, valid2=v2, tiles=tiles,
+                                 ranges="pyramid" if ranges == "pyramid" else "full", pyramid_factor=pyramid_factor,
+                                 sgm_options=sgm_options, **options)
+    return dsm, {**summary, **extra, "cost": (sgm_options or {}).get("cost", "census")}

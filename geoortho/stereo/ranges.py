@@ -1,4 +1,5 @@
-"""Disparity ranges predicted from a DEM, per block of the rectified pair, and SGM run tile by tile on them.
+"""Disparity ranges predicted per block of the rectified pair, from a DEM or from a coarser level of the pair, and
+SGM run tile by tile on them.
 
 The tie points' disparities give one range for the whole pair: a steep feature whose height is outside the tie
 points' (a tower a few tie points see, or none) is not searched, so it is not matched. With a DEM (any
@@ -14,6 +15,13 @@ predicted where each part of the pair is:
 * :func:`tiled_sgm`: census + SGM in overlapping tiles of the rectified pair, each with the union of its blocks'
   ranges (blocks the DEM says nothing about take ``fallback``); the tiles' cores are put together. A tile's right
   crop is shifted by its smallest disparity, so only its own range's costs are computed.
+* :func:`pyramid_disparity_blocks` (coarse to fine, without a DEM): the pair reduced ``factor`` times (2 or 4, pixel
+  areas averaged) and matched over the whole range; each block's range is the min .. max of its (and its 8
+  neighbours') coarse disparities times ``factor`` (isolated ones left out: fewer than 4 of a pixel's 8 neighbours
+  within one coarse pixel of it), widened by ``margin_px``, inside the whole range. The C matcher
+  takes one range per call, so the fine level runs per tile (:func:`tiled_sgm`), not per pixel.
+* :func:`match`: one of the three (``ranges`` ``"full"``: one range for the pair; ``"dem"``; ``"pyramid"``), with the
+  cost volume each computed (the work done: pixels times disparities, context and coarse level included).
 
 Pure: arrays, models and a DEM in, arrays out.
 """
@@ -26,13 +34,18 @@ from ..errors import ConfigError
 from .calibrated import CalibratedRectification, from_rectified, to_rectified
 from .sgm import sgm
 
-__all__ = ["BlockRanges", "dem_disparity_blocks", "dem_epipolar_tiles", "tiled_sgm"]
+__all__ = ["RANGES", "BlockRanges", "dem_disparity_blocks", "dem_epipolar_tiles", "match", "pyramid_disparity_blocks",
+           "tiled_sgm"]
+
+#: How a pair's disparity ranges are found: one for the whole pair, per block from a DEM, per block from a
+#: coarser level of the pair.
+RANGES = ("full", "dem", "pyramid")
 
 
 class BlockRanges:
     """Per-block disparity ranges of a rectified left image: ``lo[i, j]``, ``hi[i, j]`` (NaN where unknown) for the
     block of rows ``i * block_px ..`` and columns ``j * block_px ..``; ``heights`` the blocks' (min, max) heights
-    (metres above the ellipsoid, NaN where unknown)."""
+    (metres above the ellipsoid, NaN where unknown; None when the ranges do not come from heights)."""
 
     def __init__(self, lo, hi, heights, block_px: int):
         self.lo, self.hi, self.heights, self.block_px = lo, hi, heights, int(block_px)
@@ -51,11 +64,13 @@ class BlockRanges:
         ok = np.isfinite(self.lo)
         if not ok.any():
             return {"blocks": int(ok.size), "blocks_known": 0}
-        return {"blocks": int(ok.size), "blocks_known": int(ok.sum()), "block_px": self.block_px,
-                "disparity_min": float(np.nanmin(self.lo)), "disparity_max": float(np.nanmax(self.hi)),
-                "median_width_px": float(np.nanmedian(self.hi - self.lo)),
-                "height_min_m": float(np.nanmin(self.heights[..., 0])),
-                "height_max_m": float(np.nanmax(self.heights[..., 1]))}
+        out = {"blocks": int(ok.size), "blocks_known": int(ok.sum()), "block_px": self.block_px,
+               "disparity_min": float(np.nanmin(self.lo)), "disparity_max": float(np.nanmax(self.hi)),
+               "median_width_px": float(np.nanmedian(self.hi - self.lo))}
+        if self.heights is not None and np.isfinite(self.heights).any():
+            out.update(height_min_m=float(np.nanmin(self.heights[..., 0])),
+                       height_max_m=float(np.nanmax(self.heights[..., 1])))
+        return out
 
 
 def _neighbour_extremes(a, fn):
@@ -155,7 +170,8 @@ def tiled_sgm(left, right, ranges: BlockRanges, *, valid_left=None, valid_right=
     disparity : ndarray (rows, cols), float32
         NaN where unmatched.
     tiles : list of dict
-        Each tile's window ``(col0, row0, cols, rows)`` and the range searched.
+        Each tile's window ``(col0, row0, cols, rows)``, the range searched and its cost volume (the pixels matched,
+        context included, times the disparities).
     """
     L, R = np.asarray(left, np.float32), np.asarray(right, np.float32)
     vl = np.isfinite(L) if valid_left is None else np.asarray(valid_left, bool)
@@ -177,15 +193,18 @@ def tiled_sgm(left, right, ranges: BlockRanges, *, valid_left=None, valid_right=
             if dhi - dlo + 1 > max_disparities:
                 raise ConfigError(f"a tile's predicted disparity range {dlo}..{dhi} is wider than {max_disparities} "
                                   "px: the DEM does not fit the images, or its margin is too wide", field="dem")
-            a0, a1 = r0 - overlap_px, r1 + overlap_px
-            left_px = overlap_px + dhi - dlo  # so that the core's leftmost pixels see their whole range
-            b0, b1 = c0 - left_px, c1 + overlap_px
+            a0, a1 = max(r0 - overlap_px, 0), min(r1 + overlap_px, rows)
+            # the context left of the core: enough for its leftmost pixels to see their whole range, but none
+            # that no core pixel's match can use (at the image's left edge)
+            b0 = max(c0 - overlap_px - (dhi - dlo), min(max(c0 - overlap_px, 0), max(0, c0 - dhi) + dlo))
+            b1 = min(c1 + overlap_px, cols)
             lc, lv = _crop(L, vl, a0, a1, b0, b1)
             rc, rv = _crop(R, vr, a0, a1, b0 - dlo, b1 - dlo)  # right x = left x - d: shifted by dlo
             disp = sgm(lc, rc, (0, dhi - dlo), valid_left=lv, valid_right=rv, **sgm_options)
-            core = disp.disparity[overlap_px:overlap_px + r1 - r0, left_px:left_px + c1 - c0]
+            core = disp.disparity[r0 - a0:r1 - a0, c0 - b0:c1 - b0]
             out[r0:r1, c0:c1] = core + dlo
-            tiles.append({"window": [c0, r0, c1 - c0, r1 - r0], "disparity_range": [dlo, dhi]})
+            tiles.append({"window": [c0, r0, c1 - c0, r1 - r0], "disparity_range": [dlo, dhi],
+                          "cost_volume": int(lc.size * (dhi - dlo + 1))})
     return out, tiles
 
 
@@ -215,3 +234,131 @@ def dem_epipolar_tiles(image1, image2, model1, model2, dem, *, tile_px: int = 51
         xy1, xy2 = _crop_ties(g1, g2, model1, model2, w, heights)
         tiles.append(pointing_correction(tile, xy1, xy2, min_ties=min_ties))
     return tiles
+
+
+def _reduce(a, valid, factor):
+    """``a`` reduced ``factor`` times (pixel areas averaged) and where the reduced pixel is wholly valid."""
+    import cv2
+
+    rows, cols = a.shape[0] // factor, a.shape[1] // factor
+    area = (lambda x: cv2.resize(x[:rows * factor, :cols * factor], (cols, rows), interpolation=cv2.INTER_AREA))
+    return area(np.where(valid, a, 0.0).astype(np.float32)), area(valid.astype(np.float32)) > 0.999
+
+
+def _supported(d, *, within: float = 1.0, neighbours: int = 4):
+    """``d`` without its isolated values: a pixel is kept when at least ``neighbours`` of its 8 neighbours are within
+    ``within`` of it (mismatches at the image edges and in occlusions would otherwise widen whole blocks)."""
+    p = np.pad(d, 1, constant_values=np.nan)
+    rows, cols = d.shape
+    n = np.zeros(d.shape, np.int32)
+    with np.errstate(invalid="ignore"):
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                if di != 1 or dj != 1:
+                    n += np.abs(p[di:di + rows, dj:dj + cols] - d) <= within
+    return np.where(n >= neighbours, d, np.nan)
+
+
+def _block_extremes(d, block):
+    """The NaN-ignoring min and max of ``d`` over ``block`` x ``block`` cells (the last ones partial)."""
+    rows, cols = d.shape
+    nbr, nbc = -(-rows // block), -(-cols // block)
+    p = np.full((nbr * block, nbc * block), np.nan, np.float32)
+    p[:rows, :cols] = d
+    p = p.reshape(nbr, block, nbc, block).transpose(0, 2, 1, 3).reshape(nbr, nbc, -1)
+    known = np.isfinite(p).any(axis=2)
+    lo, hi = np.full((nbr, nbc), np.nan), np.full((nbr, nbc), np.nan)
+    lo[known], hi[known] = np.nanmin(p[known], axis=1), np.nanmax(p[known], axis=1)
+    return lo, hi
+
+
+def pyramid_disparity_blocks(left, right, d_range, *, valid_left=None, valid_right=None, factor: int = 4,
+                             block_px: int = 32, margin_px: float | None = None, **sgm_options):
+    """Each ``block_px`` block's disparity range predicted from the pair reduced ``factor`` times (module docstring).
+
+    Parameters
+    ----------
+    left, right : ndarray (rows, cols)
+        The rectified pair (full resolution).
+    d_range : (int, int)
+        The whole range (full-resolution disparities): searched at the coarse level, and the bound of every block's.
+    factor : {2, 4}
+        The coarse level's reduction.
+    block_px : int
+        Block size (full-resolution pixels; a multiple of ``factor``).
+    margin_px : float, optional
+        Widening of each block's coarse min .. max (full-resolution pixels; default ``2 * factor``: the coarse
+        disparities' own error).
+    sgm_options :
+        Passed to :func:`~geoortho.stereo.sgm.sgm` at the coarse level.
+
+    Returns
+    -------
+    ranges : BlockRanges
+        NaN where the coarse level matched nothing in a block or its neighbours.
+    info : dict
+        The coarse level: its factor, range, matched fraction and cost volume.
+    """
+    if factor not in (2, 4):
+        raise ConfigError(f"the pyramid factor must be 2 or 4, got {factor}", field="pyramid_factor")
+    if block_px < factor or block_px % factor:
+        raise ConfigError(f"block_px must be a multiple of the factor {factor}, got {block_px}", field="block_px")
+    margin = 2.0 * factor if margin_px is None else float(margin_px)
+    if not margin >= 0:
+        raise ConfigError(f"the pyramid margin must be >= 0 px, got {margin_px}", field="pyramid_margin_px")
+    L, R = np.asarray(left, np.float32), np.asarray(right, np.float32)
+    vl = np.isfinite(L) if valid_left is None else np.asarray(valid_left, bool) & np.isfinite(L)
+    vr = np.isfinite(R) if valid_right is None else np.asarray(valid_right, bool) & np.isfinite(R)
+    (lc, vlc), (rc, vrc) = _reduce(L, vl, factor), _reduce(R, vr, factor)
+    dlo, dhi = int(d_range[0]), int(d_range[1])
+    c_lo, c_hi = int(np.floor(dlo / factor)) - 1, int(np.ceil(dhi / factor)) + 1
+    coarse = _supported(sgm(lc, rc, (c_lo, c_hi), valid_left=vlc, valid_right=vrc, **sgm_options).disparity)
+    lo, hi = _block_extremes(coarse * factor, block_px // factor)
+    lo = np.clip(_neighbour_extremes(lo, np.fmin) - margin, dlo, dhi)
+    hi = np.clip(_neighbour_extremes(hi, np.fmax) + margin, dlo, dhi)
+    info = {"factor": factor, "coarse_range": [c_lo, c_hi], "margin_px": margin,
+            "coarse_matched_fraction": float(np.isfinite(coarse).sum() / max(1, vlc.sum())),
+            "cost_volume": int(lc.size * (c_hi - c_lo + 1))}
+    return BlockRanges(lo, hi, None, block_px), info
+
+
+def match(left, right, d_range, *, ranges: str = "full", valid_left=None, valid_right=None, blocks=None,
+          pyramid_factor: int = 4, pyramid_margin_px: float | None = None, block_px: int = 32, tile_px: int = 256,
+          **sgm_options):
+    """The disparities of a rectified pair over ``d_range`` with the ranges found as ``ranges`` says.
+
+    ``"full"``: one :func:`~geoortho.stereo.sgm.sgm` over ``d_range``; ``"dem"``: :func:`tiled_sgm` on ``blocks``
+    (from :func:`dem_disparity_blocks`; tiles the DEM says nothing about take ``d_range``); ``"pyramid"``: the blocks
+    from :func:`pyramid_disparity_blocks` (``pyramid_factor``, ``pyramid_margin_px``, ``block_px``), then
+    :func:`tiled_sgm` (``tile_px``). Returns the disparity (float32, NaN where unmatched) and what was done: the
+    ``disparity_range`` searched overall, ``cost_volume`` (pixels times disparities computed, coarse level and tile
+    context included), ``match_s`` and ``match_cpu_s`` (wall and process CPU seconds) and, per block kind,
+    ``dem_ranges`` / ``pyramid`` with the tiles."""
+    import time
+
+    if ranges not in RANGES:
+        raise ConfigError(f"unknown ranges {ranges!r} (choose from {', '.join(RANGES)})", field="ranges")
+    t0, c0 = time.perf_counter(), time.process_time()
+    if ranges == "full":
+        d = sgm(left, right, d_range, valid_left=valid_left, valid_right=valid_right, **sgm_options).disparity
+        return d, {"ranges": "full", "disparity_range": [int(d_range[0]), int(d_range[1])],
+                   "cost_volume": int(np.size(left) * (int(d_range[1]) - int(d_range[0]) + 1)),
+                   "match_s": time.perf_counter() - t0, "match_cpu_s": time.process_time() - c0}
+    info = {"ranges": ranges}
+    if ranges == "dem":
+        if blocks is None:
+            raise ConfigError("ranges='dem' needs a DEM", field="dem")
+        key, coarse = "dem_ranges", 0
+    else:
+        blocks, info["pyramid"] = pyramid_disparity_blocks(
+            left, right, d_range, valid_left=valid_left, valid_right=valid_right, factor=pyramid_factor,
+            block_px=block_px, margin_px=pyramid_margin_px, **sgm_options)
+        key, coarse = "pyramid", info["pyramid"]["cost_volume"]
+    d, tiles = tiled_sgm(left, right, blocks, valid_left=valid_left, valid_right=valid_right,
+                         fallback=(int(d_range[0]), int(d_range[1])), tile_px=tile_px, **sgm_options)
+    info[key] = {**info.get(key, {}), **blocks.summary(), "tiles": tiles}
+    lows, highs = [t["disparity_range"][0] for t in tiles], [t["disparity_range"][1] for t in tiles]
+    info["disparity_range"] = [min(lows), max(highs)] if tiles else [int(d_range[0]), int(d_range[1])]
+    info["cost_volume"] = coarse + sum(t["cost_volume"] for t in tiles)
+    info.update(match_s=time.perf_counter() - t0, match_cpu_s=time.process_time() - c0)
+    return d, info

@@ -18,11 +18,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import ConfigError
 from .dsm import GriddedDSM, grid_points, triangulate
 from .epipolar_tiles import (EpipolarError, EpipolarTile, apply_affine, pointing_correction, resample_tile,
                              tile_geometry)
 from .lsm import lsm_refine
-from .sgm import refine_lk, sgm
+from .ranges import match
+from .sgm import refine_lk
 from .ties import pair_tie_points
 
 #: SGM penalties for satellite tiles: twice the frame defaults (smoother surfaces at 0.5 m GSD; on the Pleiades pair
@@ -236,7 +238,7 @@ def half_pixel_points(d, ok, *, max_step_px: float = 1.0):
 
 
 def _tile_points(g1, g2, model1, model2, tile: EpipolarTile, refine: bool, valid1, valid2, densify: bool,
-                 sgm_options):
+                 sgm_options, matching):
     rows, cols = tile.shape1[0], max(tile.shape1[1], tile.shape2[1])
     left, vl = resample_tile(np.nan_to_num(g1), tile.A1, (rows, cols), valid=valid1)
     right, vr = resample_tile(np.nan_to_num(g2), tile.A2, (rows, cols), valid=valid2, profile=tile.profile)
@@ -244,8 +246,7 @@ def _tile_points(g1, g2, model1, model2, tile: EpipolarTile, refine: bool, valid
     v, u = np.mgrid[0:rows, 0:cols] + 0.5
     x1, y1 = apply_affine(np.linalg.inv(tile.A1), u, v)
     vl &= (x1 >= c0) & (x1 < c0 + nc) & (y1 >= r0) & (y1 < r0 + nr)
-    disp = sgm(left, right, tile.disparity_range, valid_left=vl, valid_right=vr, **sgm_options)
-    d = disp.disparity
+    d, how = match(left, right, tile.disparity_range, valid_left=vl, valid_right=vr, **matching, **sgm_options)
     if refine:  # where the refinement gives up (moved over 1 px), the SGM value that passed the checks stays
         r = refine_lk(left, right, d)
         d = np.where(np.isfinite(r), r, d)
@@ -258,29 +259,37 @@ def _tile_points(g1, g2, model1, model2, tile: EpipolarTile, refine: bool, valid
     x2, y2 = apply_affine(np.linalg.inv(A2), uu[inside] - dd[inside], vv[inside])
     lon, lat, h, miss = triangulate(model1, model2, np.column_stack([xa[inside], ya[inside]]),
                                     np.column_stack([x2, y2]))
-    return lon, lat, h, miss, int(ok.sum()), int(vl.sum())
+    return lon, lat, h, miss, int(ok.sum()), int(vl.sum()), how
 
 
 def satellite_dsm(image1, image2, model1, model2, *, resolution_m: float | None = None, crs=None, grid=None,
                   tiles=None, refine: bool = True, densify: bool = True, sgm_options=None, valid1=None,
-                  valid2=None, **tile_options) -> tuple[GriddedDSM, dict]:
+                  valid2=None, ranges: str = "full", pyramid_factor: int = 4,
+                  **tile_options) -> tuple[GriddedDSM, dict]:
     """The DSM of a satellite pair through epipolar tiles (see the module docstring).
 
     ``tiles`` (from :func:`epipolar_tiles`) are made with ``tile_options`` when not given. ``grid`` (a
     :class:`~geoortho.grid.GeoGrid`) fixes the DSM grid; otherwise ``resolution_m`` (default: the first image's
     GSD) and ``crs`` (default: the points' UTM zone). ``densify``: also the points half-way between matched
     neighbours (:func:`half_pixel_points`); ``sgm_options``: passed to :func:`~geoortho.stereo.sgm.sgm` (over
-    :data:`SATELLITE_SGM`). Returns the DSM and a summary (the tiles' figures, counts)."""
+    :data:`SATELLITE_SGM`); ``ranges``: ``"full"`` (each tile's range) or ``"pyramid"`` (within it, per block from
+    the tile reduced ``pyramid_factor`` times: :func:`~geoortho.stereo.ranges.match`). Returns the DSM and a summary
+    (the tiles' figures, counts, the cost volume computed)."""
+    if ranges not in ("full", "pyramid"):
+        raise ConfigError(f"satellite pairs take ranges 'full' or 'pyramid' (the DEM gives each tile's heights: "
+                          f"dem_epipolar_tiles), got {ranges!r}", field="ranges")
+    matching = {"ranges": ranges, "pyramid_factor": pyramid_factor}
     g1, g2 = _grey(image1, valid1), _grey(image2, valid2)
     v1, v2 = np.isfinite(g1), np.isfinite(g2)
     if tiles is None:
         tiles = epipolar_tiles(g1, g2, model1, model2, **tile_options)
-    parts, matched, candidates = [], 0, 0
+    parts, matched, candidates, work = [], 0, 0, {"cost_volume": 0, "match_s": 0.0, "match_cpu_s": 0.0}
     for t in tiles:
-        lon, lat, h, miss, m, c = _tile_points(g1, g2, model1, model2, t, refine, v1, v2, densify,
-                                               {**SATELLITE_SGM, **(sgm_options or {})})
+        lon, lat, h, miss, m, c, how = _tile_points(g1, g2, model1, model2, t, refine, v1, v2, densify,
+                                                    {**SATELLITE_SGM, **(sgm_options or {})}, matching)
         parts.append((lon, lat, h, miss))
         matched, candidates = matched + m, candidates + c
+        work = {k: v + how[k] for k, v in work.items()}
     lon, lat, h, miss = (np.concatenate([p[i] for p in parts]) for i in range(4))
     if lon.size == 0:
         raise EpipolarError("no pixel of the epipolar tiles was matched")
@@ -289,7 +298,7 @@ def satellite_dsm(image1, image2, model1, model2, *, resolution_m: float | None 
     dsm = grid_points(lon, lat, h, resolution_m=resolution_m or 1.0, crs=crs, grid=grid, ellipsoid=model1.ellipsoid)
     summary = {**tiles_summary(tiles), "points": int(lon.size), "matched_fraction": matched / max(1, candidates),
                "median_ray_miss_m": float(np.nanmedian(miss)), "cells": int(dsm.height.size),
-               "cells_with_height": int(np.isfinite(dsm.height).sum())}
+               "cells_with_height": int(np.isfinite(dsm.height).sum()), "ranges": ranges, **work}
     return dsm, summary
 
 
