@@ -115,6 +115,98 @@ def test_dry_run_shows_the_dsm_stage(scene, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def _pair_tasks(job_path, outdir):
+    from geoortho.batch.graph import build_graph
+    from geoortho.batch.plan import make_plan
+
+    job = load_job(job_path)
+    return [t for t in build_graph(job, make_plan(job), outdir, version="test") if t.func == "dsm_pair"]
+
+
+def test_pair_tasks_take_the_job_s_dem_ranges(scene, tmp_path):
+    """A job whose terrain names a DEM gives its pair tasks the DEM-predicted disparity ranges (ranges: auto); the
+    pair task run with what the graph gave it matches per block over the DEM's ranges (the scene's true DSM here),
+    with the job's cost; without a DEM, the tie points' range."""
+    from geoortho.batch import stereo
+
+    _, paths, _ = scene
+    pairs = {"pairs": [["IMG_000", "IMG_003"]]}
+    plain = _pair_tasks(_job(scene, tmp_path / "plain", dsm=pairs), tmp_path / "o1")
+    assert plain[0].kwargs["options"]["ranges"] == "full" and plain[0].kwargs["terrain"] is None
+    dem = {"dem": str(paths["dsm"]), "dem_vertical": "ellipsoid", "height_m": None}
+    with_dem = _pair_tasks(_job(scene, tmp_path / "dem", terrain=dem, dsm={**pairs, "cost": "ncc"}), tmp_path / "o2")
+    kw = with_dem[0].kwargs
+    assert kw["options"]["ranges"] == "dem" and kw["options"]["cost"] == "ncc" and kw["terrain"]["dem"] == dem["dem"]
+    assert with_dem[0].key != plain[0].key
+    kw = {**kw, "out": str(tmp_path / "pair.tif")}
+    r = stereo.pair_dsm(**kw)
+    s = r["summary"]
+    assert r["path"] and s["ranges"] == "dem" and s["cost"] == "ncc", s
+    assert s["disparity_range"] != s["tie_disparity_range"] and s["cells_with_height"] > 1000, s
+    pyramid = _pair_tasks(_job(scene, tmp_path / "pyr", terrain=dem, dsm={**pairs, "ranges": "pyramid"}),
+                          tmp_path / "o3")
+    assert pyramid[0].kwargs["options"]["ranges"] == "pyramid" and pyramid[0].kwargs["terrain"] is None
+
+
+def test_fusion_task_s_dsm_has_a_stac_item_and_a_report_section(tmp_path):
+    """The fusion task (run on two pair DSMs written here) gives the DSM's STAC item (projection and raster
+    extensions, metres on the height band) and the figures of the report's DSM section, which match the layers'
+    own statistics; the section shows them, the pairs and a hillshade."""
+    import base64
+
+    import cv2
+
+    from geoortho.batch import report, stereo
+    from geoortho.grid import GeoGrid
+    from geoortho.stereo.dsmfile import write_dsm
+
+    grid = GeoGrid.from_bounds((500000.0, 4000000.0, 500040.0, 4000030.0), 0.5, "EPSG:32630")
+    yy, xx = np.mgrid[0:grid.shape[0], 0:grid.shape[1]]
+    ground = 100 + 0.02 * xx
+    deps = []
+    for k, (c0, c1) in enumerate(((0, 60), (20, 80))):
+        h = ground.copy()
+        h[20:30, 30:40] += 6.0  # a roof both pairs see
+        h[:, :c0], h[:, c1:] = np.nan, np.nan
+        h[5:8, 5:8] = np.nan  # a hole inside the data
+        p = tmp_path / f"pair{k}.tif"
+        write_dsm(p, grid, {"height_ellipsoid_m": h, "count": np.where(np.isfinite(h), 3 + k, 0),
+                            "spread_m": np.where(np.isfinite(h), 0.05 * (k + 1), np.nan)})
+        deps.append({"path": str(p), "images": [f"/x/A{k}.tif", f"/x/B{k}.tif"],
+                     "summary": {"ranges": "dem", "cost": "census", "matched_fraction": 0.8, "cells_with_height": 99}})
+    deps.append({"path": None, "images": ["/x/C.tif", "/x/D.tif"], "failed": "too few tie points"})
+    r = stereo.fuse_dsm(out=str(tmp_path / "dsm.tif"), terrain_out=str(tmp_path / "terrain.tif"), crs="EPSG:32630",
+                        res=0.5, bounds=[500000.0, 4000000.0, 500040.0, 4000030.0], options={"agree_m": None},
+                        deps=deps)
+    with rasterio.open(tmp_path / "dsm.tif") as ds:
+        h, count, spread, npairs = (ds.read(b) for b in (1, 2, 3, 4))
+        assert ds.units[0] == "metre" and ds.units[2] == "metre"
+    ok = np.isfinite(h)
+    lay = r["layers"]
+    assert lay["cells_with_height"] == ok.sum() and lay["completeness"] == pytest.approx(ok.mean())
+    assert lay["count_median_p90"] == pytest.approx([np.median(count[ok]), np.percentile(count[ok], 90)])
+    assert lay["spread_m_median_p90"][0] == pytest.approx(np.median(spread[ok]), abs=1e-6)
+    assert lay["cells_by_pairs"] == {"1": int((npairs[ok] == 1).sum()), "2": int((npairs[ok] == 2).sum())}
+    assert lay["cells_hole_filled"] == 9 and lay["completeness_inside_data"] < 1.0
+    assert sorted(r["pairs_used"]) == ["A0.tif + B0.tif", "A1.tif + B1.tif"] and r["failed"]
+    # the STAC item, as the products write it (the catalog links it; the asset a GeoTIFF, not a COG)
+    paths = report.stac_items({"dsm": r["dsm"]}, str(tmp_path / "stac"), {"dsm": r["stac"]})
+    item = json.loads(Path(paths[1]).read_text())
+    assert item["id"] == "dsm" and item["properties"]["title"].startswith("DSM")
+    assert item["properties"].get("proj:code") == "EPSG:32630" or item["properties"].get("proj:epsg") == 32630
+    assert any("raster" in e for e in item["stac_extensions"])
+    bands = item["assets"]["data"]["raster:bands"]
+    assert len(bands) == 5 and bands[0]["unit"] == "metre" and bands[0]["nodata"] == "nan"
+    assert item["assets"]["data"]["type"] == "image/tiff; application=geotiff"
+    section = report._dsm_section(r)
+    for part in ("<h2>DSM</h2>", "Pairs used", "A0.tif + B0.tif", "failed: too few tie points",
+                 f"{lay['cells_with_height']} of {lay['cells']}", "data:image/png;base64,"):
+        assert part in section, part
+    png = base64.b64decode(section.split("data:image/png;base64,")[1].split('"')[0])
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+    assert img.shape[:2] == h.shape and (img[~ok] == 255).all() and not (img[ok] == 255).all()
+
+
 # --- a whole job ---------------------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -161,6 +253,14 @@ def test_the_job_makes_a_dsm_matching_the_truth_and_true_orthos_on_it(finished, 
     assert fig["p90_abs_dh_m"] < 1.0 and fig["completeness"] > 0.8, fig
     chosen = [c for c in d["choice"]["pairs"] if c["selected"]]
     assert len(chosen) == d["pairs"] and all(0.05 <= c["base_to_height"] <= 1.0 for c in chosen), chosen
+    # the products: the DSM's STAC item in the catalog, its section in the report
+    assert d["layers"]["cells_with_height"] == int(np.isfinite(bands[0]).sum()) and len(d["pairs_used"]) == d["pairs"]
+    cat = json.loads((out / "stac" / "catalog.json").read_text())
+    assert len([link for link in cat["links"] if link["rel"] == "item"]) == 6  # 4 orthos, the mosaic, the DSM
+    item = json.loads(next((out / "stac").rglob("dsm.json")).read_text())
+    assert item["assets"]["data"]["raster:bands"][0]["unit"] == "metre"
+    html = (out / "report" / "report.html").read_text()
+    assert "<h2>DSM</h2>" in html and "DSM hillshade" in html and "Pairs used" in html
     # the orthos are true orthos on that DSM (terrain.tif), with quality layers the mosaic used
     with rasterio.open(out / "dsm" / "terrain.tif") as t:
         assert t.count == 1 and np.isfinite(t.read(1)).all()

@@ -1,8 +1,9 @@
 """The batch job's products beside the rasters: STAC items, ``report/report.json`` and one HTML report.
 
-The HTML page is self-contained (inline SVG and one embedded PNG): the image footprints on the output grid, the
+The HTML page is self-contained (inline SVG and embedded PNGs): the image footprints on the output grid, the
 adjustment's tie-point residuals per image and the check points' horizontal errors, the mosaic's seam map (its
-source index), the time of each stage, the ASPRS statement, and the exact job settings, so the run can be reproduced.
+source index), the DSM stage's figures and a hillshade of the DSM (with ``dsm.enabled``), the time of each stage,
+the ASPRS statement, and the exact job settings, so the run can be reproduced.
 """
 
 from __future__ import annotations
@@ -21,14 +22,16 @@ _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40
                      [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], np.uint8)
 
 
-def stac_item(path: str, name: str) -> dict:
+def stac_item(path: str, name: str, *, media_type: str | None = None, properties: dict | None = None) -> dict:
     """The STAC item of one product (projection and raster extensions, through rio-stac), as a dict: made by the
-    task that wrote the product (in parallel), linked into the catalog by :func:`stac_items`."""
+    task that wrote the product (in parallel), linked into the catalog by :func:`stac_items`. ``media_type``:
+    the asset's (default a COG's); ``properties``: added to the item's (title, description)."""
     import pystac
     from rio_stac import create_stac_item
 
-    return create_stac_item(path, id=name, asset_name="data", asset_roles=["data"],
-                            asset_media_type=pystac.MediaType.COG, with_proj=True, with_raster=True).to_dict()
+    return create_stac_item(path, id=name, asset_name="data", asset_roles=["data"], properties=properties,
+                            asset_media_type=media_type or pystac.MediaType.COG, with_proj=True,
+                            with_raster=True).to_dict()
 
 
 def stac_items(paths: dict, stac_dir: str, items: dict | None = None) -> list[str]:
@@ -114,6 +117,64 @@ def _seam_png(index_path: str, max_side: int = 520) -> str:
     return f'<img alt="seam map" src="data:image/png;base64,{base64.b64encode(png.tobytes()).decode()}"/>'
 
 
+def _dsm_png(path: str, max_side: int = 520) -> str:
+    """The DSM's heights as a small picture: a hillshade (sun in the north-west) tinted by height, holes white."""
+    import cv2
+    import rasterio
+
+    with rasterio.open(path) as ds:
+        f = max(1, int(np.ceil(max(ds.width, ds.height) / max_side)))
+        h = ds.read(1, out_shape=(max(1, ds.height // f), max(1, ds.width // f))).astype(np.float64)
+        cell = abs(ds.transform.a) * ds.width / h.shape[1]
+    ok = np.isfinite(h)
+    if not ok.any():
+        return "<p>No cell of the DSM has a height.</p>"
+    z = np.where(ok, h, np.nanmedian(h))
+    gy, gx = np.gradient(z, cell)  # per row (southward) and per column (eastward)
+    # the surface normal (-dz/dx, -dz/dy_north, 1) against the sun (azimuth 315, altitude 45 degrees)
+    shade = np.clip((0.5 * gx + 0.5 * gy + np.sqrt(0.5)) / np.sqrt(1 + gx * gx + gy * gy), 0, 1)
+    lo, hi = np.percentile(h[ok], [2, 98])
+    tint = cv2.applyColorMap(np.clip(255 * (z - lo) / max(hi - lo, 1e-6), 0, 255).astype(np.uint8),
+                             cv2.COLORMAP_VIRIDIS).astype(np.float64)
+    rgb = (tint * (0.35 + 0.65 * shade[..., None])).astype(np.uint8)
+    rgb[~ok] = 255
+    _, png = cv2.imencode(".png", rgb)
+    return (f'<img alt="DSM hillshade" src="data:image/png;base64,{base64.b64encode(png.tobytes()).decode()}"/>'
+            f'<p>Hillshade tinted by height ({lo:.1f} .. {hi:.1f} m above the ellipsoid, 2-98 %); white: no '
+            f'pair matched.</p>')
+
+
+def _dsm_section(d: dict) -> str:
+    """The DSM stage's part of the report: its completeness, layers and pairs, and a preview."""
+    if not d or not d.get("dsm"):
+        return ""
+    lay = d.get("layers") or {}
+    pct = (lambda v: f"{100 * v:.1f} %" if isinstance(v, (int, float)) else "-")
+    pair = (lambda v: f"{v[0]:.3g} / {v[1]:.3g}" if v else "-")
+    rows = {"DSM": d["dsm"], "grid (rows, cols), cell": f"{d.get('shape')}, {d.get('res', 0):g}",
+            "cells with a height": f"{lay.get('cells_with_height', '-')} of {lay.get('cells', '-')} "
+                                   f"({pct(lay.get('completeness'))} of the grid)",
+            "completeness inside the data": f"{pct(lay.get('completeness_inside_data'))} "
+                                            f"({lay.get('cells_hole_filled', 0)} cells of holes)",
+            "count (points per cell): median / p90": pair(lay.get("count_median_p90")),
+            "spread (m): median / p90": pair(lay.get("spread_m_median_p90")),
+            "cells by number of pairs": ", ".join(f"{k}: {v}" for k, v in (lay.get("cells_by_pairs") or {}).items()),
+            "heights 5-95 % (m, ellipsoid)": pair(lay.get("height_m_p5_p95")),
+            "cells rejected by the agreement test": d.get("cells_rejected_by_agreement", "-")}
+    head = "<tr><th>pair</th><th>ranges</th><th>cost</th><th>matched</th><th>cells</th><th>B/H</th></tr>"
+    bh = {" + ".join(c["images"]): c.get("base_to_height") for c in ((d.get("choice") or {}).get("pairs") or [])}
+    body = "".join(
+        f"<tr><td>{html.escape(k)}</td><td>{html.escape(str(v.get('ranges', '-')))}</td>"
+        f"<td>{html.escape(str(v.get('cost', '-')))}</td><td>{pct(v.get('matched_fraction'))}</td>"
+        f"<td>{v.get('cells_with_height', '-')}</td><td>{_m(bh.get(k))}</td></tr>"
+        for k, v in (d.get("pairs_used") or {}).items())
+    body += "".join(f"<tr><td>{html.escape(k)}</td><td colspan=5>failed: {html.escape(str(v))}</td></tr>"
+                    for k, v in (d.get("failed") or {}).items())
+    preview = _dsm_png(d["dsm"]) if os.path.exists(d["dsm"]) else "<p>The DSM file is missing.</p>"
+    return (f'<h2>DSM</h2><div class="row"><div><table>{_rows(rows)}</table><h3>Pairs used</h3><table>{head}{body}'
+            f'</table></div><div>{preview}</div></div>')
+
+
 def _rows(d: dict) -> str:
     return "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>" for k, v in d.items())
 
@@ -180,6 +241,7 @@ def render_html(job, plan, results: dict, seconds: dict) -> str:
 pre{{background:#f6f6f6;padding:1em;overflow:auto}}.row{{display:flex;gap:2em;flex-wrap:wrap}}</style></head><body>
 <h1>geoortho batch report</h1><table>{_rows(summary)}</table>
 <h2>Footprints</h2><div class="row"><div>{_svg_footprints(plan)}</div><div><h3>Seam map</h3>{seam}</div></div>
+{_dsm_section(results.get("dsm"))}
 <h2>Adjustment</h2><div class="row"><div>{_svg_bars(tie_rows)}</div><div>{_svg_errors(acc.get("points") or [])}</div>{kept}</div>
 <h2>Stage times</h2><table>{_rows(times)}</table>
 <h2>Job settings</h2><pre>{html.escape(yaml.safe_dump(job.settings, sort_keys=False))}</pre>
@@ -200,6 +262,9 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
     if "mosaic" in by_stage:
         rasters["orthomosaic"] = by_stage["mosaic"]["mosaic"]
         items["orthomosaic"] = by_stage["mosaic"].get("stac")
+    if (by_stage.get("dsm") or {}).get("dsm"):
+        rasters["dsm"] = by_stage["dsm"]["dsm"]
+        items["dsm"] = by_stage["dsm"].get("stac")
     stac = stac_items(rasters, out["stac"], items) if rasters else []
     report_json = os.path.join(out["report"], "report.json")
     report_html = os.path.join(out["report"], "report.html")

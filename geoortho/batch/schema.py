@@ -98,6 +98,15 @@ SCHEMA: dict = {
             "disparity_margin_px": _key({"type": "integer", "minimum": 0}, 12,
                                         "Frame pairs: widening of the tie points' disparity range on each side "
                                         "(roofs above every tie point are matched within it)."),
+            "ranges": _key({"enum": ["auto", "full", "dem", "pyramid"]}, "auto",
+                           "The pairs' disparity ranges (as `geoortho stereo --ranges`): auto is dem when "
+                           "terrain.dem names a DEM, else full (the tie points' range); dem: per block from the "
+                           "terrain (a DEM or height_m); pyramid: per block from a coarser level of the pair."),
+            "dem_margin_m": _key({"type": "number", "minimum": 0}, 5.0,
+                                 "ranges dem: the terrain's heights widened by this (metres, each side)."),
+            "pyramid_factor": _key({"enum": [2, 4]}, 4, "ranges pyramid: the coarse level's reduction."),
+            "cost": _key({"enum": ["census", "ncc"]}, "census",
+                         "Matching cost: census 7 x 7, or zero-mean NCC 7 x 7 (as `geoortho stereo --cost`)."),
             "ortho_terrain": _key({"type": "boolean"}, True,
                                   "The orthos (and the seams) use the DSM, holes filled, as their terrain (with "
                                   "ortho.occlusion: mask, true orthos); false: the DSM is a product only."),

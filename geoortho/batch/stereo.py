@@ -9,7 +9,9 @@ With ``dsm.enabled`` the graph gains one task per stereo pair and one fusion tas
 * **a pair task** (:func:`pair_dsm`) makes the pair's DSM with the adjusted models when the job adjusts
   (:func:`geoortho.stereo.pipeline.stereo_dsm` for frame pairs, :func:`geoortho.stereo.satellite.satellite_dsm` for
   pushbroom and RPC pairs), gridded on the job's CRS at ``dsm.res`` (default twice the output pixel) on the lattice
-  of multiples of the cell size, so every pair's cells coincide; ``OUTDIR/dsm/pairs/A__B.tif``;
+  of multiples of the cell size, so every pair's cells coincide; ``OUTDIR/dsm/pairs/A__B.tif``; its disparity
+  ranges as ``dsm.ranges`` says (``auto``: from the job's DEM, per block, when ``terrain.dem`` names one, else the
+  tie points' range; ``pyramid``: from a coarser level of the pair), its cost ``dsm.cost``;
 * **the fusion task** (:func:`fuse_dsm`) takes the per-cell median of the pairs' heights with the agreement test of
   :func:`geoortho.stereo.fusion.fuse_dsms` (pairs within ``dsm.agree_m`` of the median kept; two must agree where two
   or more have a height), onto one grid covering the pairs and the plan's footprints: ``OUTDIR/dsm/dsm.tif``
@@ -114,10 +116,15 @@ def auto_pairs(models, ground=None, *, images=None, max_pairs_per_image: int = 2
                                                         "pairs": [c.as_dict() for c in choices]}
 
 
-def stage_options(section: dict, res: float) -> dict:
-    """What the pair and fusion tasks take of the job's ``dsm`` section (``res``: the cell size decided)."""
+def stage_options(section: dict, res: float, terrain: dict | None = None) -> dict:
+    """What the pair and fusion tasks take of the job's ``dsm`` section (``res``: the cell size decided; ``terrain``:
+    the job's, which decides ``ranges: auto``)."""
+    ranges = section["ranges"]
+    if ranges == "auto":
+        ranges = "dem" if (terrain or {}).get("dem") else "full"
     return {"res": float(res), "refine": section["refine"], "margin_px": section["disparity_margin_px"],
-            "agree_m": section["agree_m"]}
+            "agree_m": section["agree_m"], "ranges": ranges, "dem_margin_m": float(section["dem_margin_m"]),
+            "pyramid_factor": int(section["pyramid_factor"]), "cost": section["cost"]}
 
 
 def pair_name(image1: str, image2: str) -> str:
@@ -154,16 +161,18 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
     folder = os.path.join(out["root"], "dsm")
     res = float(d["res"] or 2.0 * plan.res)
     deps = (adjust_key,) if adjust_key else ()
-    options = stage_options(d, res)
+    options = stage_options(d, res, s["terrain"])
+    terrain = s["terrain"] if options["ranges"] == "dem" else None  # the DEM's ranges: the pairs open it
+    dem_files = [] if terrain is None else [*_terrain_files(terrain)]
     pair_keys = []
     for i, j in pairs:
         a, b = plan.images[i], plan.images[j]
         name = pair_name(a.image, b.image)
         kw = dict(images=[a.image, b.image], models=[a.model, b.model], sensor=s["sensor"], crs=plan.crs,
-                  out=os.path.join(folder, "pairs", f"{name}.tif"), options=options)
-        key = task_key("dsm", name, options=kw, inputs=[a.image, b.image, a.model, b.model], deps=deps,
+                  out=os.path.join(folder, "pairs", f"{name}.tif"), options=options, terrain=terrain)
+        key = task_key("dsm", name, options=kw, inputs=[a.image, b.image, a.model, b.model, *dem_files], deps=deps,
                        version=version)
-        tasks.append(Task(key, "dsm", name, "dsm_pair", kw, deps, threads=cores))
+        tasks.append(Task(key, "dsm", name, "dsm_pair", kw, deps, threads=cores, summary=False))
         pair_keys.append(key)
     dsm_path, terrain_path = os.path.join(folder, "dsm.tif"), os.path.join(folder, "terrain.tif")
     kw = dict(out=dsm_path, terrain_out=terrain_path, crs=plan.crs, res=res, bounds=list(plan.bounds),
@@ -171,6 +180,11 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
     key = task_key("dsm", "fusion", options=kw, deps=pair_keys, version=version)
     tasks.append(Task(key, "dsm", "fusion", "dsm_fuse", kw, tuple(pair_keys), threads=1))
     return DSMStage(key=key, dsm=dsm_path, terrain_file=terrain_path, for_ortho=bool(d["ortho_terrain"]))
+
+
+def _terrain_files(terrain: dict) -> list:
+    dem = terrain.get("dem")
+    return ([dem] if isinstance(dem, str) else list(dem or [])) + [terrain.get("geoid_grid")]
 
 
 # --- the pure core: fusion and hole filling ------------------------------------------------------------------------
@@ -251,7 +265,8 @@ def read_image(path):
 def _summary(summary: dict) -> dict:
     """The pair's figures worth journalling (JSON numbers only)."""
     keep = ("points", "cells", "cells_with_height", "matched_fraction", "median_ray_miss_m", "resolution_m",
-            "disparity_range", "tiles", "stated_vertical_max_px")
+            "disparity_range", "tie_disparity_range", "tiles", "stated_vertical_max_px", "ranges", "cost",
+            "cost_volume", "match_s")
     out = {k: summary[k] for k in keep if k in summary}
     vd = (summary.get("rectification") or {}).get("vertical_disparity") or {}
     if vd:
@@ -259,8 +274,9 @@ def _summary(summary: dict) -> dict:
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
 
 
-def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()):
-    """One pair's DSM (with the adjusted models when the job adjusts) on the job's CRS and the cell lattice.
+def pair_dsm(*, images, models, sensor, crs, out, options, terrain=None, threads=None, deps=()):
+    """One pair's DSM (with the adjusted models when the job adjusts) on the job's CRS and the cell lattice, its
+    disparity ranges as ``options["ranges"]`` says (``dem``: from ``terrain``, the job's, opened here).
 
     A pair the stereo chain cannot match (too few tie points, no stereo base) is a result without a DSM and its
     reason (the fusion uses the other pairs), not a stopped job."""
@@ -268,18 +284,23 @@ def pair_dsm(*, images, models, sensor, crs, out, options, threads=None, deps=()
     from ..errors import ConfigError
     from ..stereo.calibrated import RectificationError
     from ..stereo.epipolar_tiles import EpipolarError
+    from ..stereo.fusion import satellite_pair_dsm
     from ..stereo.pipeline import stereo_dsm
-    from ..stereo.satellite import is_central, satellite_dsm
-    from .tasks import _model_for
+    from ..stereo.satellite import is_central
+    from .tasks import _model_for, _terrain
 
     adjusted = next((d["models"] for d in deps if isinstance(d, dict) and d.get("models")), {})
     ms = [_model_for(im, adjusted.get(im, m), sensor) for im, m in zip(images, models)]
     (d1, v1), (d2, v2) = read_image(images[0]), read_image(images[1])
-    run = stereo_dsm if all(is_central(m) for m in ms) else satellite_dsm
+    run = stereo_dsm if all(is_central(m) for m in ms) else satellite_pair_dsm
+    ranges = options.get("ranges", "full")
     try:
         extra = {"margin_px": options["margin_px"]} if run is stereo_dsm else {}
         dsm, summary = run(d1, d2, *ms, resolution_m=options["res"], crs=as_crs(crs), valid1=v1, valid2=v2,
-                           refine=options["refine"], **extra)
+                           refine=options["refine"], ranges=ranges, pyramid_factor=options.get("pyramid_factor", 4),
+                           dem=_terrain(terrain) if ranges == "dem" else None,
+                           dem_margin_m=options.get("dem_margin_m", 5.0),
+                           sgm_options={"cost": options.get("cost", "census")}, **extra)
     except (RectificationError, EpipolarError, ConfigError) as exc:  # a pair that does not match: not bad input
         if isinstance(exc, ConfigError) and exc.field != "points":
             raise
@@ -349,11 +370,40 @@ def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, choice=None, thread
                               "pairs": n_pairs, "terrain_fill": code})
         write_dsm(terrain_out, grid, {"height_ellipsoid_m": terrain})
     valid = np.isfinite(dsm.height)
+    from .report import stac_item
+
+    pairs_used = {os.path.basename(d["images"][0]) + " + " + os.path.basename(d["images"][1]): d.get("summary", {})
+                  for d in done}
     return {"outputs": [out, terrain_out], "dsm": out, "terrain": terrain_out, "pairs": len(done),
             "failed": failed, "choice": choice, **stats, "shape": list(grid.shape), "res": float(res),
             "cells_with_height": int(valid.sum()), "cells": int(valid.size),
             "cells_extrapolated": int((code == EXTRAPOLATED).sum()),
-            "median_spread_m": float(np.nanmedian(dsm.spread)) if valid.any() else None}
+            "median_spread_m": float(np.nanmedian(dsm.spread)) if valid.any() else None,
+            "layers": layer_summary(dsm.height, dsm.count, dsm.spread, n_pairs, code), "pairs_used": pairs_used,
+            "stac": stac_item(out, "dsm", media_type="image/tiff; application=geotiff", properties={
+                "title": "DSM from the job's stereo pairs",
+                "description": f"{len(done)} pairs fused; band 1 heights in metres above the ellipsoid (NaN: no "
+                               "pair matched), then count, spread_m, pairs, terrain_fill"})}
+
+
+def layer_summary(height, count, spread, n_pairs, code) -> dict:
+    """The fused DSM's layers in figures (for the report): completeness (cells with a height, of the grid and of
+    the cells inside the data, i.e. not extrapolated), the count and spread layers' median and p90 over the cells
+    with a height, the cells per number of pairs, the heights' 5-95 % range."""
+    valid = np.isfinite(height)
+    inside = code != EXTRAPOLATED
+    out = {"cells": int(valid.size), "cells_with_height": int(valid.sum()),
+           "completeness": float(valid.mean()) if valid.size else 0.0,
+           "completeness_inside_data": float(valid.sum() / max(1, inside.sum())),
+           "cells_hole_filled": int((code == HOLE_FILLED).sum())}
+    if not valid.any():
+        return out
+    pq = (lambda a: [float(np.median(a[valid])), float(np.percentile(a[valid], 90))])
+    k = np.asarray(n_pairs)[valid].astype(int)
+    out.update({"count_median_p90": pq(np.asarray(count, float)), "spread_m_median_p90": pq(np.asarray(spread, float)),
+                "cells_by_pairs": {str(n): int((k == n).sum()) for n in np.unique(k)},
+                "height_m_p5_p95": [float(np.percentile(height[valid], 5)), float(np.percentile(height[valid], 95))]})
+    return out
 
 
 TASKS = {"dsm_pair": pair_dsm, "dsm_fuse": fuse_dsm}

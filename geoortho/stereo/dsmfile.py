@@ -12,7 +12,8 @@ TAGS = {"VERTICAL_REFERENCE": "ellipsoid",
 
 
 def write_dsm(path, grid, bands: dict) -> None:
-    """A float32 GeoTIFF of ``bands`` (name -> array on ``grid``), NaN nodata, tagged ellipsoidal; atomic."""
+    """A float32 GeoTIFF of ``bands`` (name -> array on ``grid``; the names are the band descriptions, and those
+    ending in ``_m`` have the unit ``metre``), NaN nodata, tagged ellipsoidal; atomic."""
     import rasterio
 
     from ..atomic import atomic_output
@@ -28,3 +29,5 @@ def write_dsm(path, grid, bands: dict) -> None:
             dst.update_tags(**TAGS)
             for b, name in enumerate(bands, 1):
                 dst.set_band_description(b, name)
+                if name.endswith("_m"):  # heights and spreads: metres (the STAC items' raster:bands unit)
+                    dst.set_band_unit(b, "metre")
