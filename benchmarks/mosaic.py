@@ -157,27 +157,44 @@ def outputs_of(path: Path) -> str:
     return " + ".join(what)
 
 
+#: What ``geoortho mosaic`` imports before its first pixel (the mosaic only: no seamline GeoPackage, whose pyogrio
+#: adds its own GDAL).
+MOSAIC_IMPORTS = "from geoortho.cli import build_cli; import geoortho.cli.cmd_mosaic, geoortho.mosaic.runner"
+
+
 def startup_seconds(repeat: int) -> dict:
     """Wall time of each tool doing nothing (the interpreter, imports and the command line; OTB's application
     loading): the share of a small mosaic's time no mosaic work changes."""
-    cmds = {"geoortho --version": [*GEOORTHO, "--version"], "geoortho mosaic --help": [*GEOORTHO, "mosaic", "--help"]}
+    cmds = {"geoortho --version": [*GEOORTHO, "--version"], "geoortho mosaic --help": [*GEOORTHO, "mosaic", "--help"],
+            "geoortho mosaic's imports": [sys.executable, "-c", MOSAIC_IMPORTS]}
     if shutil.which("otbcli_Mosaic"):
         cmds["otbcli_Mosaic -help"] = ["otbcli_Mosaic", "-help"]
     out = {}
     for name, cmd in cmds.items():
-        runs = [timed(cmd, check=False) for _ in range(repeat)]
+        runs = [timed(cmd, check=False)[:2] for _ in range(repeat)]
         out[name] = (statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs))
     return out
 
 
-def run_otb(scene, work, harmo):
-    out = work / ("otb_harmo.tif" if harmo else "otb.tif")
+#: GDAL creation options (OTB's extended file name) for OTB to write what geoortho's "mosaic only" writes: a
+#: DEFLATE-tiled GeoTIFF, level 4, the integer predictor, 512-pixel blocks (geoortho's is a COG of that).
+OTB_DEFLATE = "?&gdal:co:TILED=YES&gdal:co:BLOCKXSIZE=512&gdal:co:BLOCKYSIZE=512&gdal:co:COMPRESS=DEFLATE" \
+              "&gdal:co:ZLEVEL=4&gdal:co:PREDICTOR=2"
+
+
+def run_otb(scene, work, harmo, deflate=False):
+    out = work / (("otb_harmo" if harmo else "otb") + ("_deflate" if deflate else "") + ".tif")
     dtype = "uint16" if "Pleiades" in scene["name"] else "uint8"
-    cmd = ["otbcli_Mosaic", "-il", *scene["orthos"], "-out", str(out), dtype, "-comp.feather", "large",
-           "-nodata", "0"]
+    cmd = ["otbcli_Mosaic", "-il", *scene["orthos"], "-out", str(out) + (OTB_DEFLATE if deflate else ""), dtype,
+           "-comp.feather", "large", "-nodata", "0"]
     if harmo:
         cmd += ["-harmo.method", "band", "-harmo.cost", "rmse"]
     return cmd, out
+
+
+def otb_version() -> str:
+    r = subprocess.run(["otbcli_Mosaic", "-version"], capture_output=True, text=True)
+    return (r.stdout + r.stderr).strip().splitlines()[0] if (r.stdout + r.stderr).strip() else "unknown version"
 
 
 def run_enblend(scene, work, grid, imgs, dtype):
@@ -196,14 +213,14 @@ def run_enblend(scene, work, grid, imgs, dtype):
     return ["enblend", "-o", str(out), *ins], out
 
 
-def timed(cmd, check=True) -> tuple[float, float]:
-    """Wall time and CPU time (user + system, the child's) of one run of ``cmd``."""
+def timed(cmd, check=True) -> tuple[float, float, bytes]:
+    """Wall time and CPU time (user + system, the child's) of one run of ``cmd``, and its standard output."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    subprocess.run(cmd, check=check, capture_output=True)
+    r = subprocess.run(cmd, check=check, capture_output=True)
     wall = time.perf_counter() - t
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), r.stdout
 
 
 def scores(m, v, imgs, block):
@@ -239,20 +256,24 @@ def bench(scene, work, repeat):
             "geoortho multiband, mosaic only": run_geoortho(scene, work, "multiband", lean=True)}
     if shutil.which("otbcli_Mosaic"):
         runs["otbcli_Mosaic feather large"] = run_otb(scene, work, False)
+        runs["otbcli_Mosaic feather large, DEFLATE"] = run_otb(scene, work, False, deflate=True)
         runs["otbcli_Mosaic feather+harmo band"] = run_otb(scene, work, True)
+        print(f"OTB: {otb_version()}; otbcli_Mosaic -il ORTHO... -out OUT.tif uint8|uint16 -comp.feather large "
+              f"-nodata 0 [-harmo.method band -harmo.cost rmse]; DEFLATE row: OUT.tif{OTB_DEFLATE}")
     else:
         print("otbcli_Mosaic not installed (Debian otb-bin): skipped")
     if shutil.which("enblend"):
         runs["enblend"] = run_enblend(scene, work, grid, imgs, dtype)
     else:
         print("enblend not installed (Debian enblend): skipped")
-    rows = []
-    for name, (cmd, out) in runs.items():
-        times = [timed(cmd) for _ in range(repeat)]
+    rows, stages = [], {}
+    for name, (times, out) in interleaved(runs, repeat).items():
         m, v = onto(out, grid, count)
         s = scores(m, v, imgs, scene["block"])
         s["cpu"] = statistics.median(t[1] for t in times)
         rows.append((name, statistics.median(t[0] for t in times), s, outputs_of(out)))
+        if name.startswith("geoortho"):
+            stages[name] = stage_seconds(times)
     base_t, base = rows[0][1], rows[0][2]
     print(f"\n{scene['name']}  (median of {repeat}; ratios against {rows[0][0]})")
     cols = ["cpu", "vis", "sharp"] + (["vis_truth", "rmse"] if scene["block"] is not None else [])
@@ -262,8 +283,46 @@ def bench(scene, work, repeat):
         line = f"{name:36s} {t:8.2f} {t / base_t:6.2f} "
         line += " ".join(f"{s[c]:10.3f} {s[c] / base[c] if base[c] else float('nan'):6.2f}" for c in cols)
         print(line + f"  {what}")
+    print_goal(rows, stages)
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
     return grid, imgs, rows
+
+
+def interleaved(runs: dict, repeat: int) -> dict:
+    """Every command run ``repeat`` times, the tools taking turns (so a change of load meets them all): name ->
+    (the runs' :func:`timed` results, the output)."""
+    times = {name: [] for name in runs}
+    for _ in range(repeat):
+        for name, (cmd, _) in runs.items():
+            times[name].append(timed(cmd))
+    return {name: (times[name], out) for name, (_, out) in runs.items()}
+
+
+def stage_seconds(times) -> dict:
+    """Median wall seconds of geoortho's stages over the runs (its JSON report's ``seconds``), and ``start-up``:
+    the process's wall time less the report's ``total`` (interpreter, imports, command line, the report itself)."""
+    import json
+
+    per = [dict(json.loads(out)["seconds"], process=wall) for wall, _, out in times]
+    keys = [k for k in ("plan", "refine", "render", "write", "seamlines", "quality", "total") if k in per[0]]
+    med = {k: statistics.median(p[k] for p in per) for k in keys}
+    med["start-up"] = statistics.median(p["process"] - p["total"] for p in per)
+    return med
+
+
+def print_goal(rows, stages) -> None:
+    """Issue 14's goal, in this run: geoortho's mosaic at least as fast as otbcli_Mosaic, wall and CPU; then where
+    geoortho's time goes."""
+    by = {name: (t, s["cpu"]) for name, t, s, _ in rows}
+    pairs = [("geoortho multiband+gain+dsm", "otbcli_Mosaic feather large"),
+             ("geoortho multiband, mosaic only", "otbcli_Mosaic feather large, DEFLATE")]
+    for g, o in pairs:
+        if g in by and o in by:
+            (gw, gc), (ow, oc) = by[g], by[o]
+            verdict = "met" if gw <= ow else "NOT met"
+            print(f"goal ({g} / {o}): wall {gw / ow:.2f} x, CPU {gc / oc:.2f} x: {verdict}")
+    for name, st in stages.items():
+        print(f"  {name}, median wall s: " + ", ".join(f"{k} {v:.3f}" for k, v in st.items()))
 
 
 def pictures(directory: Path, work: Path, scene_syn, scene_pl):

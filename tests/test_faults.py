@@ -181,6 +181,9 @@ def test_full_disk(block, tmpfs, tmp_path):
     args = command(block, "ortho", small / "ortho.tif")
     r = cli(*args[:args.index("--of")])
     one_error_line(r, 2, "No space left on device", small / "ortho.tif")
+    # the mosaic's outputs need more room than the disk has (its intermediate is in memory: the outputs alone count)
+    need = sum(f.stat().st_size for f in block["earlier"].glob("m.*"))
+    small = tmpfs(f"{max(64, need // 2 // 1024)}k")
     r = cli(*command(block, "mosaic", small / "m.tif"))
     one_error_line(r, 2, "No space left on device", small / "m.")
     assert os.listdir(small) == []

@@ -15,7 +15,6 @@ only when all three are complete (:func:`geoortho.atomic.output_set`: all replac
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import os
@@ -25,27 +24,22 @@ from pathlib import Path
 
 import numpy as np
 import rasterio
-import rasterio.shutil
 from rasterio.enums import Resampling
-from rasterio.windows import Window
 
 from .. import temporaries
-from ..atomic import atomic_output, check_outputs, output_set, scratch
+from ..atomic import check_outputs, output_set
 from ..errors import ConfigError, InputFileError
 from . import engine, refine
 from .engine import render_tiles  # noqa: F401  (its old home)
-from .inputs import GDAL_IO, open_orthos
+from .inputs import open_orthos
 from .parallel import n_workers, ordered_map, return_freed_memory
 from .quality import seam_mismatch, seam_visibility, sole_source
 from .vector import polygons_from_labels, read_seamlines, write_seamlines
-from .visible import mark_unseen, open_quality, unseen_code, unseen_summary
+from .visible import open_quality
+from .writer import SMALL_MOSAIC_PX, _render, index_format, tile_products  # noqa: F401  (their old home)
 
 log = logging.getLogger(__name__)
 
-#: Up to this many mosaic pixels, freed arrays are left to glibc's defaults: every array a mosaic this small makes is
-#: freed by the end, while :func:`~geoortho.mosaic.parallel.return_freed_memory`'s fixed mmap threshold costs a page
-#: fault per page of every large array (0.3 s of system time on a 0.4 Mpx mosaic, more than its whole render).
-SMALL_MOSAIC_PX = 4_000_000
 
 
 @dataclass
@@ -69,7 +63,10 @@ class MosaicResult:
         sources' own steps (``excess_over``: "sources"), or raw when the sources on the seam grid would take more
         than 200 MB.
     seconds : dict
-        Wall time of each stage.
+        Wall time of each stage: ``plan`` (reading the orthos onto the seam grid, balance, seams), ``refine``
+        (seams refined at full resolution, when decimated), ``render`` (tiles rendered and blended), ``write`` (the
+        COG copies of the mosaic and its index), ``seamlines`` (the GeoPackage), ``quality``, and ``total`` (all of
+        it; what a ``geoortho mosaic`` process spends besides is its start-up, imports above all, and the report).
     sole_source : dict, optional
         Set when one input supplies every pixel (which, and why: :func:`geoortho.mosaic.quality.sole_source`).
     seen_by_no_image : dict, optional
@@ -114,14 +111,6 @@ def default_paths(output) -> tuple[Path, Path]:
     out = Path(output)
     stem = out.with_suffix("")
     return Path(f"{stem}.index.tif"), Path(f"{stem}.seamlines.gpkg")
-
-
-def _cast(data: np.ndarray, dtype: str) -> np.ndarray:
-    dt = np.dtype(dtype)
-    if np.issubdtype(dt, np.integer):
-        info = np.iinfo(dt)
-        return np.clip(np.rint(data), info.min, info.max).astype(dt)
-    return data.astype(dt)
 
 
 def mosaic(orthos, output, *, seamlines=None, blend: str | None = None, balance: str | None = None, dsm=None,
@@ -283,16 +272,19 @@ def _write_products(oset, p, config, outputs, refinable: bool, progress, creatio
                 p.store = refine_seams(oset, p, config, output, workers, progress)
                 t["refine"] = time.perf_counter() - t1
             t1 = time.perf_counter()
-            unseen = _render(oset, p, config, output, index_path, workers, progress, creation_options, qset)
-            t["render"] = time.perf_counter() - t1
+            unseen = _render(oset, p, config, output, index_path, workers, progress, creation_options, qset,
+                             seconds=t)
+            t["render"] = time.perf_counter() - t1 - t["write"]
         finally:
             if p.store is not None:
                 p.store.close()
                 temporaries.remove(p.store.path)
                 p.store = None
         if seamlines_path is not None:
+            t1 = time.perf_counter()
             write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform), oset.grid.crs,
                             [s.path for s in oset.sources])
+            t["seamlines"] = time.perf_counter() - t1
     return unseen
 
 
@@ -334,112 +326,6 @@ def refine_seams(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path
         temporaries.remove(store.path)
         raise
     return store
-
-
-def index_format(n_sources: int) -> tuple[str, int]:
-    """Data type and nodata value of the source-index layer of a mosaic of ``n_sources`` orthos."""
-    return ("uint8", 255) if n_sources < 255 else ("uint16", 65535)
-
-
-def tile_products(oset, p: engine.Plan, tile, options, qset=None) -> tuple:
-    """One render tile ``(row_off, col_off, rows, cols)`` as it is written: the mosaic's bands in the orthos' data
-    type, the mask (255 valid, 0 not), the source index (``index_format``; with quality layers ``qset``, the pixels
-    no image sees get :func:`~geoortho.mosaic.visible.unseen_code`), and the pixels (seen by no image, that some
-    ortho covers)."""
-    row_off, col_off, rows, cols = tile
-    data, labels = engine.render_tile(oset, p, row_off, col_off, rows, cols, options)
-    idx_dtype, idx_nodata = index_format(len(oset.sources))
-    valid = labels >= 0
-    index = np.where(valid, labels, idx_nodata).astype(idx_dtype)
-    unseen = mark_unseen(qset, oset.grid, row_off, col_off, valid, index, unseen_code(idx_nodata)) if qset else 0
-    return (_cast(data, oset.dtype), np.where(valid, 255, 0).astype(np.uint8), index[None],
-            (int(unseen), int(np.count_nonzero(valid)) + int(unseen)))
-
-
-def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, index_path: Path | None,
-            workers: int = 1, progress=None, creation_options=None, qset=None, rendered=None):
-    """Tiles rendered on ``workers`` threads, written in order into tiled GeoTIFFs, then copied to COGs (the index
-    layer only with an ``index_path``); returns the ``seen_by_no_image`` summary with quality layers
-    (:func:`geoortho.mosaic.visible.mark_unseen`), else None.
-
-    ``rendered``: the tiles' :func:`tile_products` already rendered elsewhere (the batch engine's tile tasks), in
-    :func:`render_tiles` order, written instead of rendering them here.
-    """
-    grid = oset.grid
-    nb = len(p.bands)
-    dtype = oset.dtype
-    idx_dtype, idx_nodata = index_format(len(oset.sources))
-    crs = rasterio.crs.CRS.from_wkt(grid.crs.to_wkt())
-    common = dict(driver="GTiff", width=grid.width, height=grid.height, crs=crs, transform=grid.transform,
-                  tiled=True, blockxsize=512, blockysize=512, compress="deflate", BIGTIFF="IF_SAFER")
-    first = oset.sources[0]
-    options = config.blend_options
-    tiles = render_tiles(grid.shape, int(config.tile_size))
-    counts = [0, 0]  # pixels seen by no image, pixels some ortho covers
-
-    def work(tile):
-        return tile_products(oset, p, tile, options, qset)
-
-    with contextlib.ExitStack() as stack:
-        tmp_m = stack.enter_context(scratch(output, ".part.tif"))
-        tmp_i = None if index_path is None else stack.enter_context(scratch(index_path, ".part.tif"))
-        with rasterio.open(tmp_m, "w", count=nb, dtype=dtype, **common) as dm, \
-                _maybe_open(tmp_i, count=1, dtype=idx_dtype, nodata=idx_nodata, **common) as di:
-            descs = first.meta.get("descriptions") or ()
-            for k, b in enumerate(p.bands):
-                if b < len(descs) and descs[b]:
-                    dm.set_band_description(k + 1, descs[b])
-            if di is not None:
-                di.update_tags(**{f"SOURCE_{s.index}": s.path for s in oset.sources})
-                di.set_band_description(1, "source index")
-            if progress:
-                progress("render", 0, len(tiles))
-            made = ordered_map(work, tiles, workers) if rendered is None else rendered
-            for k, (tile, (data, mask, index, (unseen, covered))) in enumerate(zip(tiles, made, strict=True)):
-                counts[0] += unseen
-                counts[1] += covered
-                row_off, col_off, rows, cols = tile
-                win = Window(col_off, row_off, cols, rows)
-                with GDAL_IO:  # no worker flushes these datasets' blocks meanwhile
-                    dm.write(data, window=win)
-                    dm.write_mask(mask, window=win)
-                    if di is not None:
-                        di.write(index, window=win)
-                if progress:
-                    progress("render", k + 1, len(tiles))
-        # The COG copies become the outputs (renamed with the seamlines, by the caller's output set).
-        co = dict(COMPRESS="DEFLATE", BLOCKSIZE=512, OVERVIEW_RESAMPLING="AVERAGE", BIGTIFF="IF_SAFER",
-                  NUM_THREADS=str(workers))
-        co.update({str(k).upper(): str(v) for k, v in dict(creation_options or {}).items()})
-        _codec_defaults(co, dtype)
-        if tmp_i is not None:
-            with atomic_output(index_path, suffix=".cog.tif") as cog_i:
-                rasterio.shutil.copy(tmp_i, cog_i, driver="COG", COMPRESS="DEFLATE", BLOCKSIZE=512,
-                                     OVERVIEW_RESAMPLING="NEAREST", BIGTIFF="IF_SAFER", NUM_THREADS=workers)
-        with atomic_output(output, suffix=".cog.tif") as cog_m:
-            rasterio.shutil.copy(tmp_m, cog_m, driver="COG", **co)
-    return unseen_summary(counts[0], counts[1], unseen_code(idx_nodata), grid.width * grid.height) if qset else None
-
-
-@contextlib.contextmanager
-def _maybe_open(path, **profile):
-    """A dataset opened for writing at ``path``, or None for no path (an output not asked for)."""
-    if path is None:
-        yield None
-        return
-    with rasterio.open(path, "w", **profile) as ds:
-        yield ds
-
-
-def _codec_defaults(co: dict, dtype) -> None:
-    """The ortho's codec rule for the mosaic too: the predictor of the data type, DEFLATE at level 4 (unless given)."""
-    from ..codecs import LEVELS, PREDICTED, predictor
-
-    codec = co["COMPRESS"].lower()
-    if codec in PREDICTED:
-        co.setdefault("PREDICTOR", str(predictor(dtype)))
-    if codec in LEVELS:
-        co.setdefault("LEVEL", str(LEVELS[codec]))
 
 
 def _mismatch(oset, p: engine.Plan) -> dict:
