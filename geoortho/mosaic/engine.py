@@ -217,10 +217,7 @@ def read_layers(orthos: OrthoSet, seam_grid: GeoGrid, factor: int, config: Mosai
         r1 = min(seam_grid.height, -(-(s.row_off + s.rows) // factor))
         c1 = min(seam_grid.width, -(-(s.col_off + s.cols) // factor))
         win = seam_grid.window(r0, c0, r1 - r0, c1 - c0)
-        if factor == 1:
-            data, valid = orthos.read(s, win, r0, c0)
-        else:
-            data, valid = orthos.read(s, win, resampling=Resampling.average)
+        data, valid = orthos.read_decimated(s, r0, c0, r1 - r0, c1 - c0, factor)
         if not valid.any():
             raise InputFileError("has no valid pixel", path=s.path)
         model = None if models is None else models[s.index]

@@ -201,6 +201,60 @@ class OrthoSet:
             return _read_aligned(source, row_off, col_off, rows, cols)
         return _read_warped(source, window, resampling)
 
+    def read_decimated(self, source: OrthoSource, row_off: int, col_off: int, rows: int, cols: int, factor: int):
+        """Read one source on a window of the mosaic grid decimated by ``factor`` (:func:`decimated`), each pixel
+        the mean of the valid full-resolution pixels it covers, valid where any of them is.
+
+        Aligned sources are read by plain windowed reads (a strip at a time) and averaged by blocks: no warp to set
+        up per source (GDAL's average warp costs about three times the read). Its pixels are the warp's, except at
+        the footprint's edge, where the warp also counts pixels just outside a block (a rounding of its source
+        window: weights of about 1e-7) and so calls some pixels valid whose block holds no valid pixel.
+        Other sources are warped (average).
+
+        Returns
+        -------
+        data : ndarray, float32, (bands, rows, cols)
+            Zero where invalid.
+        valid : ndarray, bool, (rows, cols)
+        """
+        if factor == 1 or not source.aligned:
+            window = decimated(self.grid, factor).window(row_off, col_off, rows, cols)
+            if factor == 1:
+                return self.read(source, window, row_off, col_off)
+            return _read_warped(source, window, Resampling.average)
+        return _read_decimated_aligned(source, row_off, col_off, rows, cols, factor)
+
+
+#: Full-resolution pixels read at once by :meth:`OrthoSet.read_decimated` (a strip of the source at a time).
+DECIMATE_STRIP_PIXELS = 4_000_000
+
+
+def _block_mean(data, valid, factor: int):
+    """Means of the valid pixels of each ``factor x factor`` block (float64 sums, so integer pixels sum exactly, as
+    GDAL's average does); valid where any pixel of the block is. ``data`` is zero where invalid."""
+    nb, h, w = data.shape
+    h, w = h // factor, w // factor
+    total = np.zeros((nb, h, w))
+    n = np.zeros((h, w), np.int32)
+    for i in range(factor):
+        for j in range(factor):
+            total += data[:, i:h * factor:factor, j:w * factor:factor]
+            n += valid[i:h * factor:factor, j:w * factor:factor]
+    ok = n > 0
+    total /= np.maximum(n, 1)
+    return total.astype(np.float32), ok
+
+
+def _read_decimated_aligned(s: OrthoSource, row_off, col_off, rows, cols, factor):
+    data = np.zeros((s.count, rows, cols), np.float32)
+    valid = np.zeros((rows, cols), bool)
+    step = max(1, DECIMATE_STRIP_PIXELS // max(1, cols * factor * factor))
+    for r in range(0, rows, step):
+        n = min(step, rows - r)
+        d, v = _read_aligned(s, (row_off + r) * factor, col_off * factor, n * factor, cols * factor)
+        data[:, r:r + n], valid[r:r + n] = _block_mean(d, v, factor)
+    return data, valid
+
 
 def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
     data = np.zeros((s.count, rows, cols), np.float32)
@@ -220,7 +274,8 @@ def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
     except rasterio.errors.RasterioError as exc:
         raise InputFileError(f"cannot read pixels: {exc}", path=s.path) from None
     ok = mask > 0
-    ok &= np.all(np.isfinite(block), axis=0)
+    if not np.issubdtype(np.dtype(s.meta.get("dtype", "float32")), np.integer):  # integers are finite
+        ok &= np.all(np.isfinite(block), axis=0)
     block[:, ~ok] = 0
     sl = (slice(r0 - row_off, r1 - row_off), slice(c0 - col_off, c1 - col_off))
     data[(slice(None),) + sl] = block
