@@ -67,21 +67,15 @@ def _dsm_error(rect, models, disparity, terrain):
 
 def _edge_error(g, terrain):
     """Mean distance (metres) from the DSM's building edges (cells over 1.5 m above the true bare earth, next to
-    cells below) to the true footprints' edges."""
-    from scipy.ndimage import binary_erosion, distance_transform_edt, map_coordinates
+    cells below) to the true footprints' edges (``geoortho.stereo.dsm.edge_distance``)."""
+    from scipy.ndimage import map_coordinates
+
+    from geoortho.stereo.dsm import edge_distance
 
     x, y = g.grid.xy()
     r, c = terrain.grid.rowcol(x, y)
     dtm = map_coordinates(terrain.dtm, [r - 0.5, c - 0.5], order=1, mode="nearest")
-    true = terrain.building_mask_on(g.grid)
-    est = np.isfinite(g.height) & (g.height - dtm > 1.5)
-    known = np.isfinite(g.height)
-    est_edge = est & ~binary_erosion(est) & binary_erosion(known)
-    true_edge = true & ~binary_erosion(true)
-    if not est_edge.any() or not true_edge.any():
-        return float("nan")
-    dist = distance_transform_edt(~true_edge) * g.grid.transform.a
-    return float(np.mean(dist[est_edge]))
+    return edge_distance(g.height, dtm, terrain.building_mask_on(g.grid), cell_m=g.grid.transform.a)
 
 
 def _timed(fn, repeat, cpu=None):
@@ -135,9 +129,17 @@ def _methods(L, R, vl, vr, d_range, threads):
     sgbm = cv2.StereoSGBM_create(minDisparity=dmin, numDisparities=nd, blockSize=5, P1=8 * 25, P2=32 * 25,
                                  uniquenessRatio=10, disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_HH)
 
+    rows, cols = L.shape
+    xx = np.arange(cols, dtype=np.float32)[None, :]
+
     def run_sgbm():
         d = sgbm.compute(L, R).astype(np.float32) / 16.0
         d[(d < dmin) | ~vl] = np.nan
+        # as geoortho's matcher: no disparity whose right pixel is not in the right image (SGBM has no masks)
+        xr = np.floor(xx - np.nan_to_num(d) + 0.5).astype(np.int64)
+        seen = (xr >= 0) & (xr < cols)
+        seen[seen] = vr[np.nonzero(seen)[0], xr[seen]]
+        d[~seen] = np.nan
         return d
 
     def ours(phases=None, **kw):

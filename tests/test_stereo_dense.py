@@ -7,7 +7,7 @@ import pytest
 
 from geoortho.stereo import calibrated_rectification, pair_tie_points, rectify_pair
 from geoortho.stereo.calibrated import to_rectified
-from geoortho.stereo.dsm import grid_points, points_from_disparity, triangulate
+from geoortho.stereo.dsm import edge_distance, grid_points, points_from_disparity, triangulate
 from geoortho.stereo.sgm import refine_lk, sgm
 
 
@@ -82,11 +82,9 @@ def scene():
                       radiometry=False, n_gcp=0, n_check=0)
 
 
-def test_dsm_of_the_synthetic_pair_against_the_truth(scene):
-    """The whole chain: rectify, match, refine, triangulate through the models, grid; on open ground (cells over
-    2 m from a building) the median |dh| is below half the GSD (0.1 m)."""
-    from scipy.ndimage import binary_dilation, map_coordinates
-
+@pytest.fixture(scope="module")
+def chain(scene):
+    """The whole chain on the scene: rectify, match, refine, triangulate through the models, grid (0.25 m cells)."""
     names = [c.name for c in scene.cameras]
     models = [scene.models[n] for n in names]
     images = [scene.images[n] for n in names]
@@ -100,15 +98,65 @@ def test_dsm_of_the_synthetic_pair_against_the_truth(scene):
     disp = sgm(L, R, (int(dd.min()) - 4, int(dd.max()) + 5), valid_left=pair.valid[0], valid_right=pair.valid[1])
     refined = refine_lk(L, R, disp.disparity)
     lon, lat, h, miss = points_from_disparity(rect, models[0], models[1], refined)
-    assert np.median(miss) < 1e-6  # rectified rows are exact epipolar lines: the rays meet
-    terrain = scene.terrain
-    g = grid_points(lon, lat, h, resolution_m=0.25, crs=terrain.grid.crs)
+    g = grid_points(lon, lat, h, resolution_m=0.25, crs=scene.terrain.grid.crs)
+    return g, miss
+
+
+def _on_grid(raster, terrain, g):
+    from scipy.ndimage import map_coordinates
+
     x, y = g.grid.xy()
     r, c = terrain.grid.rowcol(x, y)
-    truth = map_coordinates(terrain.dsm, [r - 0.5, c - 0.5], order=1, mode="nearest")
+    return map_coordinates(raster, [r - 0.5, c - 0.5], order=1, mode="nearest")
+
+
+def test_dsm_of_the_synthetic_pair_against_the_truth(scene, chain):
+    """On open ground (cells over 2 m from a building) the median |dh| is below half the GSD (0.1 m)."""
+    from scipy.ndimage import binary_dilation
+
+    g, miss = chain
+    assert np.median(miss) < 1e-6  # rectified rows are exact epipolar lines: the rays meet
+    terrain = scene.terrain
+    truth = _on_grid(terrain.dsm, terrain, g)
     open_ground = ~binary_dilation(terrain.building_mask_on(g.grid), iterations=8)
     ok = np.isfinite(g.height) & open_ground
     dh = np.abs(g.height - truth)[ok]
     assert ok.sum() / open_ground.sum() > 0.6
     assert np.median(dh) < 0.1, np.median(dh)
     assert np.percentile(dh, 90) < 0.8
+
+
+def test_building_edges_within_one_gsd(scene, chain):
+    """The DSM's building edges (cells over 1.5 m above the true bare earth next to lower ones) are on average
+    within one GSD (0.2 m) of the true footprints' edges; the measure itself gives 0 for the footprints and one
+    cell for footprints grown by one cell."""
+    from scipy.ndimage import binary_dilation
+
+    g, _ = chain
+    terrain = scene.terrain
+    ground = _on_grid(terrain.dtm, terrain, g)
+    footprint = terrain.building_mask_on(g.grid)
+    cell = g.grid.transform.a
+    assert edge_distance(np.where(footprint, ground + 5.0, ground), ground, footprint, cell_m=cell) == 0.0
+    grown = binary_dilation(footprint)
+    assert edge_distance(np.where(grown, ground + 5.0, ground), ground, footprint, cell_m=cell) == pytest.approx(
+        cell, rel=0.05)
+    edges = edge_distance(g.height, ground, footprint, cell_m=cell)
+    assert edges < scene.config.gsd_m, edges
+
+
+def test_no_disparity_where_the_right_image_has_no_pixels():
+    """Rows the right image does not cover get no disparity (the aggregation's paths would carry one into them
+    from the rows above), and the rows it covers keep theirs."""
+    left = _texture(seed=3)
+    right = _shifted(left, 4.0)
+    vr = np.ones(right.shape, bool)
+    vr[100:] = False
+    right[100:] = 0.0
+    d = sgm(left, right, (0, 10), valid_right=vr).disparity
+    assert np.isfinite(d[97:]).sum() == 0  # from 3 rows above: the census window touches the missing rows
+    assert np.isfinite(d[20:90, 20:-20]).mean() > 0.98
+    vr2 = np.ones(right.shape, bool)
+    vr2[:, 120:] = False  # a right half missing: left pixels that match into it
+    d2 = sgm(left, _shifted(left, 4.0), (0, 10), valid_right=vr2).disparity
+    assert np.isfinite(d2[20:-20, 127:]).sum() == 0

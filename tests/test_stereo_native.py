@@ -78,10 +78,10 @@ def test_winners_and_checks_are_the_reference(subpixel):
     a, b, okl, okr, dmin, nd = _volume(seed=4)
     cost = nat.census_cost(nat.census(a, okl), okl, nat.census(b, okr), okr, dmin, nd, 48)
     Sv = nat.aggregate(cost, a, nd, 8, 8.0, 9.0)
-    disp, conf = nat.select(Sv, okl, dmin, nd, 0.05, subpixel == "equiangular", 1.0)
+    disp, conf = nat.select(Sv, okl, okr, dmin, nd, 0.05, subpixel == "equiangular", 1.0)
     Sr = np.ascontiguousarray(Sv[:, :, :nd]).astype(np.float32)
     rd, rc = S._winners(Sr, okl, dmin, 0.05, subpixel == "equiangular")
-    rd = S._lr_check(rd, S._right_winners(Sr, dmin), 1.0)
+    rd = S._lr_check(rd, S._right_winners(Sr, dmin), okr, 1.0)
     rc[~np.isfinite(rd)] = 0.0
     assert np.array_equal(np.isfinite(disp), np.isfinite(rd)) and np.isfinite(disp).mean() > 0.5
     assert np.allclose(disp, rd, atol=1e-5, equal_nan=True)

@@ -321,7 +321,7 @@ static PyObject *aggregate(PyObject *self, PyObject *args)
 
 typedef struct {
     const uint16_t *S;
-    const uint8_t *okl;
+    const uint8_t *okl, *okr;
     Py_ssize_t cols, nd, ndv, dmin;
     float uniqueness, lr_max;
     int equiangular;
@@ -394,7 +394,8 @@ HOT static void select_rows(const Sel *s, Py_ssize_t y0, Py_ssize_t y1, float *r
             if (d != d)
                 continue;
             Py_ssize_t xr = (Py_ssize_t)floorf((float)x - d + 0.5f);
-            if (xr < 0 || xr >= cols || right[xr] != right[xr] || fabsf(right[xr] - d) > s->lr_max) {
+            if (xr < 0 || xr >= cols || !s->okr[y * cols + xr] || right[xr] != right[xr]
+                || fabsf(right[xr] - d) > s->lr_max) {
                 disp[p] = NAN;
                 conf[p] = 0.0f;
             }
@@ -402,36 +403,38 @@ HOT static void select_rows(const Sel *s, Py_ssize_t y0, Py_ssize_t y1, float *r
     }
 }
 
-PyDoc_STRVAR(select_doc, "select(S, okl, rows, cols, nd, ndv, dmin, uniqueness, equiangular, lr_max, y0, y1, disp, conf): "
-             "winner takes all on rows y0..y1 with the uniqueness, sub-pixel and left-right steps.");
+PyDoc_STRVAR(select_doc, "select(S, okl, okr, rows, cols, nd, ndv, dmin, uniqueness, equiangular, lr_max, y0, y1, disp, "
+             "conf): winner takes all on rows y0..y1 with the uniqueness, sub-pixel and left-right steps (a winner "
+             "whose right pixel has no cost, okr false, is dropped).");
 
 static PyObject *select_(PyObject *self, PyObject *args)
 {
-    PyObject *o[4];
+    PyObject *o[5];
     Sel s;
     Py_ssize_t rows, y0, y1;
     double u, lr;
-    if (!PyArg_ParseTuple(args, "OOnnnnndpdnnOO", &o[0], &o[1], &rows, &s.cols, &s.nd, &s.ndv, &s.dmin, &u,
-                          &s.equiangular, &lr, &y0, &y1, &o[2], &o[3]))
+    if (!PyArg_ParseTuple(args, "OOOnnnnndpdnnOO", &o[0], &o[1], &o[4], &rows, &s.cols, &s.nd, &s.ndv, &s.dmin,
+                          &u, &s.equiangular, &lr, &y0, &y1, &o[2], &o[3]))
         return NULL;
     if (rows < 1 || s.cols < 1 || s.nd < 3 || s.nd > 32767 || s.ndv < s.nd || y0 < 0 || y1 > rows || y0 > y1) {
         PyErr_SetString(PyExc_ValueError, "bad shape");
         return NULL;
     }
-    Py_buffer b[4];
+    Py_buffer b[5];
     Py_ssize_t n = rows * s.cols;
-    const Py_ssize_t sz[4] = {n * s.ndv * 2, n, n * 4, n * 4};
-    const int wr[4] = {0, 0, 1, 1};
-    const char *nm[4] = {"S", "okl", "disp", "conf"};
-    if (get_buffers(o, b, sz, wr, nm, 4) < 0)
+    const Py_ssize_t sz[5] = {n * s.ndv * 2, n, n * 4, n * 4, n};
+    const int wr[5] = {0, 0, 1, 1, 0};
+    const char *nm[5] = {"S", "okl", "disp", "conf", "okr"};
+    if (get_buffers(o, b, sz, wr, nm, 5) < 0)
         return NULL;
     s.S = b[0].buf;
     s.okl = b[1].buf;
+    s.okr = b[4].buf;
     s.uniqueness = (float)u;
     s.lr_max = (float)lr;
     float *right = malloc((sizeof(float) + sizeof(uint16_t) + sizeof(int16_t)) * (size_t)s.cols);
     if (!right) {
-        release(b, 4);
+        release(b, 5);
         return PyErr_NoMemory();
     }
     uint16_t *rb = (uint16_t *)(right + s.cols);
@@ -440,7 +443,7 @@ static PyObject *select_(PyObject *self, PyObject *args)
     select_rows(&s, y0, y1, right, rb, rk, b[2].buf, b[3].buf);
     Py_END_ALLOW_THREADS
     free(right);
-    release(b, 4);
+    release(b, 5);
     Py_RETURN_NONE;
 }
 

@@ -164,3 +164,27 @@ def grid_points(lon, lat, h, *, resolution_m: float, crs=None, grid: GeoGrid | N
     spread[has] = 0.5 * (dev[lo_i] + dev[hi_i])
     return GriddedDSM(grid, med.reshape(rows, cols), count.reshape(rows, cols).astype(np.int32),
                       spread.reshape(rows, cols))
+
+
+def edge_distance(height, ground, footprint, *, cell_m: float, above_m: float = 1.5) -> float:
+    """Mean distance (metres) of a DSM's building edges from the true footprints' edges, on one grid.
+
+    The DSM's building cells are those more than ``above_m`` above the bare earth ``ground``; its edge cells are the
+    building cells with a 4-neighbour that is not one, whose 4-neighbours all have a height (an edge next to a hole
+    is not placed by the DSM); the true edge cells are the footprint cells (``footprint``: cell centres inside a
+    building) with a 4-neighbour outside. Each DSM edge cell's distance to the nearest true edge cell (centre to
+    centre), averaged: 0 for a DSM whose building cells are exactly the footprint's, ``cell_m`` where every edge is
+    one cell out. NaN when either has no edge.
+    """
+    from scipy.ndimage import binary_erosion, distance_transform_edt
+
+    height = np.asarray(height, float)
+    footprint = np.asarray(footprint, bool)
+    known = np.isfinite(height)
+    with np.errstate(invalid="ignore"):
+        est = known & (height - np.asarray(ground, float) > above_m)
+    est_edge = est & ~binary_erosion(est) & binary_erosion(known)
+    true_edge = footprint & ~binary_erosion(footprint)
+    if not est_edge.any() or not true_edge.any():
+        return float("nan")
+    return float(np.mean(distance_transform_edt(~true_edge)[est_edge]) * cell_m)

@@ -9,8 +9,9 @@ uniqueness and left-right checks, a per-pixel confidence.
   likely), summed.
 * **Winner takes all**, with a symmetric V (or a parabola) through the aggregated costs at the best disparity and its
   neighbours for the sub-pixel part (optionally refined by :func:`refine_lk` on the intensities); a pixel is kept when its best cost beats the best one more than a disparity away by
-  ``uniqueness`` (relative) and when the right image's own winner maps back to it within ``lr_max_px``
-  (left-right consistency: occlusions and mismatches fail it).
+  ``uniqueness`` (relative), when the right pixel it points to has a cost (where the right image has no pixels
+  the paths would carry the disparities of neighbouring rows in) and when the right image's own winner maps back to
+  it within ``lr_max_px`` (left-right consistency: occlusions and mismatches fail it).
 
 Disparity convention: ``x_right = x_left - d`` in rectified pixels (any sign; the range is given). The inner loops
 run in C (:mod:`geoortho.stereo.sgm_native`, int16 path costs, AVX2 where the CPU has it) when the extension is built,
@@ -190,7 +191,9 @@ def _right_winners(S, dmin):
 
 
 @numba.njit(cache=True)
-def _lr_check(disp, dright, lr_max):
+def _lr_check(disp, dright, okr, lr_max):
+    """Drops the winners whose right pixel has no cost (``okr`` false: the aggregation's paths carry a
+    disparity into where the right image has no pixels) or whose right winner disagrees by more than ``lr_max``."""
     rows, cols = disp.shape
     for y in range(rows):
         for x in range(cols):
@@ -198,7 +201,8 @@ def _lr_check(disp, dright, lr_max):
             if d != d:
                 continue
             xr = int(np.floor(x - d + 0.5))
-            if xr < 0 or xr >= cols or dright[y, xr] != dright[y, xr] or abs(dright[y, xr] - d) > lr_max:
+            if xr < 0 or xr >= cols or not okr[y, xr] or dright[y, xr] != dright[y, xr] \
+                    or abs(dright[y, xr] - d) > lr_max:
                 disp[y, x] = np.nan
     return disp
 
@@ -341,7 +345,7 @@ def sgm(left, right, d_range, *, valid_left=None, valid_right=None, p1: float = 
     S = _aggregate(cv, a, _PATHS[paths], float(p1), float(p2), n)
     lap("aggregate")
     disp, conf = _winners(S, okl, dmin, float(uniqueness), subpixel == "equiangular")
-    disp = _lr_check(disp, _right_winners(S, dmin), float(lr_max_px))
+    disp = _lr_check(disp, _right_winners(S, dmin), okr, float(lr_max_px))
     conf[~np.isfinite(disp)] = 0.0
     lap("select")
     return Disparity(disp, conf, (dmin, dmax))
@@ -364,7 +368,7 @@ def _sgm_native(a, b, okl, okr, dmin, nd, p1, p2, uniqueness, lr_max_px, paths, 
         lap("cost")
         S = nat.aggregate(cv, a, nd, paths, p1, p2, pool)
         lap("aggregate")
-        disp, conf = nat.select(S, okl, dmin, nd, uniqueness, subpixel == "equiangular", lr_max_px, pool, n)
+        disp, conf = nat.select(S, okl, okr, dmin, nd, uniqueness, subpixel == "equiangular", lr_max_px, pool, n)
         lap("select")
     return Disparity(disp, conf, (dmin, dmin + nd - 1))
 

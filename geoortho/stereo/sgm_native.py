@@ -109,12 +109,14 @@ def aggregate(cost, img, nd, paths, p1, p2, pool=None, plain=False):
     return total
 
 
-def select(S, okl, dmin, nd, uniqueness, equiangular, lr_max, pool=None, n=1):
-    """Winner takes all with the uniqueness, sub-pixel and left-right steps: (disparity, confidence), float32."""
+def select(S, okl, okr, dmin, nd, uniqueness, equiangular, lr_max, pool=None, n=1):
+    """Winner takes all with the uniqueness, sub-pixel and left-right steps: (disparity, confidence), float32; a
+    winner whose right pixel has no cost (``okr`` false there) is dropped."""
     rows, cols, ndv = S.shape
     okl8 = np.ascontiguousarray(okl, bool).view(np.uint8)
+    okr8 = np.ascontiguousarray(okr, bool).view(np.uint8)
     disp = np.empty((rows, cols), np.float32)
     conf = np.empty((rows, cols), np.float32)
-    _run(pool, lambda a, b: _sgm.select(S, okl8, rows, cols, int(nd), ndv, int(dmin), float(uniqueness),
+    _run(pool, lambda a, b: _sgm.select(S, okl8, okr8, rows, cols, int(nd), ndv, int(dmin), float(uniqueness),
                                         bool(equiangular), float(lr_max), a, b, disp, conf), _bands(rows, n))
     return disp, conf
