@@ -95,7 +95,9 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
             ("seam_plan", last["seam_plan"] - last["ortho"]), ("refine", last["seams"] - last["seam_plan"]),
             ("tiles", last["tiles"] - last["seams"]), ("assembly", last["mosaic"] - last["tiles"]),
             ("client", wall - (last["mosaic"] - last["start"]))]
+    busy = sum(v for k, v in r.seconds.items() if k not in ("plan", "total"))
     return {"wall": wall, **{f"{k}_wall": v for k, v in ends}, "plan": r.seconds.get("plan", 0.0),
+            "occupancy": busy / (workers * wall),
             "ortho": r.seconds.get("ortho", 0.0), "mosaic": r.seconds.get("seams", 0.0) + r.seconds.get("mosaic", 0.0),
             "peak_worker_bytes": max(peaks.values()), "tasks": len(r.ran)}
 
@@ -170,7 +172,11 @@ def main():
         from geoortho.batch import load_job
         from geoortho.batch.plan import make_plan
 
-        make_plan(load_job(job_file(work, sc, paths, 1)))  # the client's imports and plugins, before any clock
+        from geoortho import __version__
+        from geoortho.batch.graph import build_graph
+
+        warm = load_job(job_file(work, sc, paths, 1))  # the client's imports and plugins, before any clock
+        build_graph(warm, make_plan(warm), work / "warm", version=__version__)
         for workers in (1, 2):
             job = job_file(work, sc, paths, workers)
             runs = [run_job(job, work / f"out-{workers}", workers) for _ in range(a.repeat)]
@@ -190,6 +196,9 @@ def main():
         print(f"  (serial on 2 workers: the seams' plan {walls[2]['seam_plan_wall']:.1f} s and the assembly "
               f"{walls[2]['assembly_wall']:.1f} s, one task each, and the client's plan, journal and report "
               f"{walls[2]['client_wall']:.1f} s: {serial:.1f} s in all)")
+        print(f"  worker occupancy (task time / (workers x wall)): 1 worker {walls[1]['occupancy']:.2f}, 2 workers "
+              f"{walls[2]['occupancy']:.2f} (the share of the workers' time in tasks: what load on the machine "
+              "changes least)")
         print(f"  ortho task time on 2 workers / on 1: {walls[2]['ortho'] / walls[1]['ortho']:.2f} (1.0 when each "
               "worker has a core of its own; above it, the workers shared the cores with other work)")
         ov = statistics.median(scheduler_overhead() for _ in range(a.repeat))

@@ -129,8 +129,9 @@ def test_dry_run_prints_the_plan(scene, tmp_path, capsys):
     assert d["plan"]["images"] == 4 and d["plan"]["res"] == pytest.approx(scene[0].config.gsd_m)
     stages = [t["stage"] for t in d["tasks"]]
     names = [t["name"] for t in d["tasks"] if t["stage"] == "seams"]
-    assert stages.count("ortho") == 4 and names[0] == "seams" and stages.count("mosaic") >= 3
-    assert names[1:] and all(n.startswith("refine-") for n in names[1:]), names  # the seams' refinement parts
+    assert stages.count("ortho") == 4 and names[:3] == ["grid", "layers-000-of-001", "seams"], names
+    assert stages.count("mosaic") >= 3  # the tile blocks, the seam measures, the assembly
+    assert names[3:] and all(n.startswith("refine-") for n in names[3:]), names  # the seams' refinement parts
     assert d["tasks"][-1]["name"] == "orthomosaic" and d["tasks"][-1]["stage"] == "mosaic"
     rows, cols = d["plan"]["mosaic_shape"]
     assert 100 < rows < 5000 and 100 < cols < 5000
@@ -351,7 +352,8 @@ def test_kill_a_worker_midway(scene, tmp_path):
     from distributed import Client, LocalCluster
 
     p = _job(scene, tmp_path, mosaic={"enabled": False})
-    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cl, \
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0") as cl, \
             Client(cl) as c:
         pids = list(c.run(os.getpid).values())
         events = []

@@ -100,26 +100,43 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
 
 #: The mosaic options the seams depend on (the blend and the tile size are the tiles' alone).
 SEAM_KEYS = ("balance", "seams", "max_seam_pixels", "quality_layers", "seam_block")
+#: Those the mosaic grid and the orthos' layers on the seam grid depend on.
+GRID_KEYS = ("max_seam_pixels", "quality_layers")
 
 
 def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, version: str, cores: int,
                   dsm=None) -> str:
-    """The seams task, its refine tasks, the tile-block tasks, the seam measures and the assembly task; returns the
-    assembly's key.
+    """The grid and layer tasks, the seams task, its refine tasks, the tile-block tasks, the seam measures and the
+    assembly task; returns the assembly's key.
 
     The numbers of refine and tile tasks are fixed here from the planned mosaic size (each task takes its share of
     the refinement blocks and render tiles the seams task finds on the mosaic grid, and tasks beyond them have
     nothing to do: the plan's footprints, on the terrain before any adjustment, may be larger than the orthos); the
     blend is an option of the tiles, not of the seams.
     """
-    from .tiles import MAX_REFINE_TASKS, MAX_TILE_TASKS
+    from .tiles import MAX_REFINE_TASKS, MAX_TILE_TASKS, layer_tasks
 
     m = s["mosaic"]
     work = os.path.join(os.path.dirname(out["mosaic"]), "work")
-    kw = dict(workdir=work, dsm=dsm, options={k: m[k] for k in SEAM_KEYS})  # the stereo DSM: not an input
-    seams_key = task_key("seams", "seams", options=kw, inputs=[s["terrain"]["dsm"]], deps=ortho_keys,
+    seam_options = {k: m[k] for k in SEAM_KEYS}
+    # the mosaic grid, then the orthos' layers on the seam grid in parallel parts, then the seams (the serial part)
+    kw = dict(workdir=work, options={k: m[k] for k in GRID_KEYS})
+    grid_key = task_key("seams", "grid", options=kw, deps=ortho_keys, version=version)
+    tasks.append(Task(grid_key, "seams", "grid", "grid", kw, tuple(ortho_keys), threads=1, intermediate=True,
+                      summary=False))
+    n = layer_tasks(len(ortho_keys))
+    layer_keys = []
+    for k in range(n):
+        name = f"layers-{k:03d}-of-{n:03d}"
+        kw = dict(workdir=work, name=name, part=k, parts=n, options={o: m[o] for o in GRID_KEYS})
+        key = task_key("seams", name, options=kw, deps=[grid_key], version=version)
+        tasks.append(Task(key, "seams", name, "layers", kw, (grid_key,), threads=1, intermediate=True,
+                          summary=False))
+        layer_keys.append(key)
+    kw = dict(workdir=work, dsm=dsm, options=seam_options)  # the stereo DSM: not an input
+    seams_key = task_key("seams", "seams", options=kw, inputs=[s["terrain"]["dsm"]], deps=[grid_key, *layer_keys],
                          version=version)
-    tasks.append(Task(seams_key, "seams", "seams", "seams", kw, tuple(ortho_keys), threads=cores))
+    tasks.append(Task(seams_key, "seams", "seams", "seams", kw, (grid_key, *layer_keys), threads=cores))
     rows, cols = plan.shape_of(plan.bounds)
     sb = int(m["seam_block"])
     n = max(1, min(MAX_REFINE_TASKS, -(-rows // sb) * -(-cols // sb)))

@@ -190,7 +190,8 @@ def _mosaic_task(name):
 
 
 TASKS = {"adjust": adjust, "ortho": ortho, "accuracy": accuracy,
-         **{name: _mosaic_task(name) for name in ("seams", "refine", "tiles", "measures", "assemble")}}
+         **{name: _mosaic_task(name) for name in ("grid", "layers", "seams", "refine", "tiles", "measures",
+                                                    "assemble")}}
 
 
 def _dsm_task(name):

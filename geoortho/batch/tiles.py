@@ -31,6 +31,9 @@ import numpy as np
 MAX_TILE_TASKS = 256
 #: Most refine tasks per mosaic (each refines every n-th refinement block).
 MAX_REFINE_TASKS = 64
+#: Orthos whose seam-grid layers one layer task reads (a few tenths of a second of warping), and most layer tasks.
+ORTHOS_PER_LAYER_TASK = 25
+MAX_LAYER_TASKS = 16
 
 
 #: The job's mosaic options that are :class:`~geoortho.mosaic.engine.MosaicConfig` fields (the others keep theirs).
@@ -127,33 +130,101 @@ def refine_share(blocks: list, part: int, parts: int) -> list:
     return blocks[part::max(1, parts)]
 
 
-def seams(*, workdir, dsm, options, threads=None, deps=()):
-    """Balance and seams of every ortho on the seam grid (the results of the ortho tasks, in order): the plan file,
-    and the blocks a coarse seam crosses, which the refine tasks refine at full resolution when the seam grid is
-    decimated."""
+def layer_tasks(n_orthos: int) -> int:
+    """How many tasks read the orthos' layers on the seam grid (:data:`ORTHOS_PER_LAYER_TASK` each, at most
+    :data:`MAX_LAYER_TASKS`): fixed by the number of orthos, never by the cluster's size, so task keys stay put."""
+    return max(1, min(MAX_LAYER_TASKS, -(-int(n_orthos) // ORTHOS_PER_LAYER_TASK)))
+
+
+def _dump(path: str, value):
     from ..atomic import atomic_output
-    from ..mosaic import engine, refine
+
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+    return path
+
+
+def _load(path: str):
+    with open(path, "rb") as f:
+        return pickle.load(f)
+
+
+def grid(*, workdir, options, threads=None, deps=()):
+    """The mosaic grid of the orthos (the results of the ortho tasks, in order: :func:`~geoortho.mosaic.inputs.
+    open_orthos` checks them), their quality layers and the seam grid's decimation, saved for the layer tasks and
+    the seams task, which reopen the orthos lazily from it."""
+    from ..mosaic.engine import seam_factor
     from ..mosaic.inputs import open_orthos
-    from ..mosaic.parallel import return_freed_memory
     from ..mosaic.visible import open_quality
 
     orthos = [d["path"] for d in deps if d.get("path")]
     config = mosaic_config(options, threads)
     os.makedirs(workdir, exist_ok=True)
-    return_freed_memory()
     with _env(), open_orthos(orthos) as oset, open_quality(oset, options.get("quality_layers", "auto")) as qset:
-        p = engine.plan(oset, config, dsm=dsm, quality=qset)
+        saved = {"layout": _layout(oset), "quality": qset.paths if qset else None,
+                 "factor": seam_factor(oset.grid, config.max_seam_pixels, oset.sources)}
+    path = _dump(os.path.join(workdir, "grid.pickle"), saved)
+    return {"outputs": [path], "grid": path, "orthos": len(orthos)}
+
+
+def layers(*, workdir, name, part, parts, options, threads=None, deps=()):
+    """Part ``part`` of ``parts`` of the orthos' layers on the seam grid: :func:`geoortho.mosaic.engine.read_layers`
+    of every ``parts``-th ortho (``deps``: the grid task's result), pickled for the seams task."""
+    from ..mosaic import engine
+    from ..mosaic.inputs import OrthoSet, decimated
+
+    config = mosaic_config(options, threads)
+    g = _load(deps[0]["grid"])
+    oset = reopen(g["layout"])
+    mine = oset.sources[part::max(1, parts)]
+    quality = g["quality"]
+    if quality:
+        picked = {s.index for s in mine}
+        quality = [q if i in picked else None for i, q in enumerate(quality)]
+    qset = _quality(oset, quality)
+    factor = g["factor"]
+    try:
+        with _env():
+            found = engine.read_layers(OrthoSet(mine, oset.grid, oset.dtype, oset.nodata),
+                                       decimated(oset.grid, factor), factor, config,
+                                       engine._output_bands(oset, config), quality=qset)
+    finally:
+        close((None, oset, qset))
+    path = _dump(os.path.join(workdir, f"{name}.pickle"), {"factor": factor, "layers": found})
+    return {"outputs": [path], "path": path}
+
+
+def seams(*, workdir, dsm, options, threads=None, deps=()):
+    """Balance and seams of every ortho on the seam grid (``deps``: the grid task's result, then the layer tasks'),
+    the plan file, and the blocks a coarse seam crosses, which the refine tasks refine at full resolution when the
+    seam grid is decimated."""
+    from ..mosaic import engine, refine
+    from ..mosaic.parallel import return_freed_memory
+
+    config = mosaic_config(options, threads)
+    return_freed_memory()
+    g = _load(deps[0]["grid"])
+    oset = reopen(g["layout"])
+    qset = _quality(oset, g["quality"])
+    parts = [_load(d["path"]) for d in deps[1:]]
+    found = sorted((ly for part in parts for ly in part["layers"]), key=lambda ly: ly.index)
+    if [ly.index for ly in found] != [s.index for s in oset.sources] or any(p["factor"] != g["factor"]
+                                                                          for p in parts):
+        found = None  # not the layers of this grid (never expected): the plan reads them itself
+    try:
+        with _env():
+            p = engine.plan(oset, config, dsm=dsm, quality=qset, layers=found)
         todo = []
         if p.factor > 1 and config.seams == "cut" and len(oset.sources) > 1:
             todo = [list(b[:4]) for b in refine.blocks(p, config.seam_block) if b[4]]
-        plan_path = os.path.join(workdir, "plan.pickle")
         quality = qset.paths if qset else None
-        with atomic_output(plan_path) as tmp, open(tmp, "wb") as f:
-            pickle.dump({"plan": p, "layout": _layout(oset), "quality": quality}, f,
-                        protocol=pickle.HIGHEST_PROTOCOL)
+        plan_path = _dump(os.path.join(workdir, "plan.pickle"), {"plan": p, "layout": g["layout"],
+                                                                  "quality": quality})
         shape = list(oset.grid.shape)
+    finally:
+        close((None, oset, qset))
     return {"outputs": [plan_path], "plan": plan_path, "refine": todo, "shape": shape, "seam_factor": p.factor,
-            "quality_layers": quality or [None] * len(orthos)}
+            "quality_layers": quality or [None] * len(oset.sources)}
 
 
 def refine(*, workdir, name, part, parts, options, threads=None, deps=()):
@@ -203,12 +274,12 @@ def load_plan(path: str, *, render: bool = True):
 
 
 def close(loaded):
-    """Close what :func:`load_plan` opened."""
+    """Close what :func:`load_plan` opened (``(plan or None, orthos, quality layers or None)``)."""
     p, oset, qset = loaded
     oset.close()
     if qset is not None:
         qset.close()
-    if p.store is not None:
+    if p is not None and p.store is not None:
         p.store.close()
 
 
@@ -318,13 +389,20 @@ def assemble(*, out, options, threads=None, deps=()):
 
 
 def in_one_process(*, out, dsm, options, threads=None, deps=()):
-    """The seams, their refinement, every tile block, the seam measures and the assembly, one after the other in
-    this process (the tasks a job runs on its cluster); the tile files are removed once the mosaic is in place.
+    """The mosaic grid, the seam-grid layers, the seams, their refinement, every tile block, the seam measures and
+    the assembly, one after the other in this process (the tasks a job runs on its cluster); the grid's, the layers'
+    and the tile files are removed once they have been used.
     Returns the assembly's result."""
     from ..mosaic.engine import render_tiles
 
     workdir = os.path.join(os.path.dirname(os.path.abspath(out)), "work")
-    s = seams(workdir=workdir, dsm=dsm, options=options, threads=threads, deps=deps)
+    g = grid(workdir=workdir, options=options, threads=threads, deps=deps)
+    ls = layers(workdir=workdir, name="layers-000-of-001", part=0, parts=1, options=options, deps=[g])
+    try:
+        s = seams(workdir=workdir, dsm=dsm, options=options, threads=threads, deps=[g, ls])
+    finally:
+        for path in (g["grid"], ls["path"]):
+            os.remove(path)
     r = refine(workdir=workdir, name="refine-000-of-001", part=0, parts=1, options=options, deps=[s])
     n = max(1, min(MAX_TILE_TASKS, len(render_tiles(s["shape"], mosaic_config(options).tile_size))))
     blocks = [tiles(workdir=workdir, name=f"tiles-{k:03d}-of-{n:03d}", block=k, blocks=n, options=options,

@@ -277,7 +277,7 @@ def _fix_labels(labels, layers):
 
 
 def plan(orthos: OrthoSet, config: MosaicConfig, *, dsm=None, seamlines: dict | None = None, models=None,
-         quality=None) -> Plan:
+         quality=None, layers=None) -> Plan:
     """Balance and seams on the seam grid.
 
     Parameters
@@ -293,6 +293,9 @@ def plan(orthos: OrthoSet, config: MosaicConfig, *, dsm=None, seamlines: dict | 
         One sensor model (or None) per ortho, in input order: the nadir preference becomes each model's view angle.
     quality : visible.QualitySet, optional
         The orthos' quality layers: visible, near-nadir sources preferred (:func:`read_layers`).
+    layers : list, optional
+        What :func:`read_layers` gives for these orthos on this plan's seam grid, read elsewhere (the batch job reads
+        them in parallel tasks); used as they are.
     """
     grid = orthos.grid
     factor = seam_factor(grid, config.max_seam_pixels, orthos.sources)
@@ -301,7 +304,8 @@ def plan(orthos: OrthoSet, config: MosaicConfig, *, dsm=None, seamlines: dict | 
     if models is not None and len(models) != len(orthos.sources):
         raise ConfigError(f"{len(models)} sensor models for {len(orthos.sources)} orthos: give one per ortho")
     dsm_grid = read_dsm(dsm, sgrid) if dsm is not None else None
-    layers = read_layers(orthos, sgrid, factor, config, bands, models=models, dsm=dsm_grid, quality=quality)
+    if layers is None:
+        layers = read_layers(orthos, sgrid, factor, config, bands, models=models, dsm=dsm_grid, quality=quality)
     nb = len(bands)
     if config.balance == "gain" and len(layers) > 1:
         corr = _balance.solve(_balance.overlap_samples(layers), len(layers), nb)
