@@ -334,11 +334,39 @@ def plan(orthos: OrthoSet, config: MosaicConfig, *, dsm=None, seamlines: dict | 
 
 
 def read_corrected(orthos: OrthoSet, plan_: Plan, index: int, window: GeoGrid, row_off: int, col_off: int):
-    """One source on a window of the mosaic grid, balanced, output bands only."""
+    """One source on a window of the mosaic grid, balanced, output bands only (from the plan's layer, without a
+    read, when it holds those very values: :func:`_held`)."""
     s = orthos.sources[index]
+    held = _held(orthos, plan_, s, window, row_off, col_off)
+    if held is not None:
+        return held
     data, valid = orthos.read(s, window, row_off, col_off)
     data = plan_.correction.apply(index, data[plan_.bands])
     data[:, ~valid] = 0
+    return data, valid
+
+
+def _held(orthos: OrthoSet, plan_: Plan, s, window: GeoGrid, row_off: int, col_off: int):
+    """A window of source ``s`` from its plan layer, or None: when the seam grid is the mosaic grid (factor 1) and
+    ``s`` is aligned with it, the layer holds what :func:`read_corrected` would read (the same aligned read on the
+    source's footprint box, balanced and zeroed the same way), so the render and the seam measures read nothing
+    twice."""
+    if plan_.factor != 1 or not s.aligned or window.resolution != orthos.grid.resolution \
+            or plan_.seam_grid.resolution != orthos.grid.resolution:
+        return None
+    ly = plan_.layer(s.index)
+    if ly.data is None or ly.data.shape[1:] != ly.valid.shape:
+        return None
+    rows, cols = window.shape
+    data = np.zeros((ly.data.shape[0], rows, cols), np.float32)
+    valid = np.zeros((rows, cols), bool)
+    a0, b0 = max(row_off, ly.row_off), max(col_off, ly.col_off)
+    a1, b1 = min(row_off + rows, ly.row_off + ly.shape[0]), min(col_off + cols, ly.col_off + ly.shape[1])
+    if a1 > a0 and b1 > b0:
+        src = (slice(a0 - ly.row_off, a1 - ly.row_off), slice(b0 - ly.col_off, b1 - ly.col_off))
+        dst = (slice(a0 - row_off, a1 - row_off), slice(b0 - col_off, b1 - col_off))
+        data[(slice(None),) + dst] = ly.data[(slice(None),) + src]
+        valid[dst] = ly.valid[src]
     return data, valid
 
 
