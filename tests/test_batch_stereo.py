@@ -142,6 +142,7 @@ def test_pair_tasks_take_the_job_s_dem_ranges(scene, tmp_path):
     r = stereo.pair_dsm(**kw)
     s = r["summary"]
     assert r["path"] and s["ranges"] == "dem" and s["cost"] == "ncc", s
+    assert r["base_to_height"] == pytest.approx(0.169, abs=0.01)  # a cross-strip pair (docs/batch.md)
     assert s["disparity_range"] != s["tie_disparity_range"] and s["cells_with_height"] > 1000, s
     pyramid = _pair_tasks(_job(scene, tmp_path / "pyr", terrain=dem, dsm={**pairs, "ranges": "pyramid"}),
                           tmp_path / "o3")
@@ -189,6 +190,12 @@ def test_fusion_task_s_dsm_has_a_stac_item_and_a_report_section(tmp_path):
     assert lay["cells_by_pairs"] == {"1": int((npairs[ok] == 1).sum()), "2": int((npairs[ok] == 2).sum())}
     assert lay["cells_hole_filled"] == 9 and lay["completeness_inside_data"] < 1.0
     assert sorted(r["pairs_used"]) == ["A0.tif + B0.tif", "A1.tif + B1.tif"] and r["failed"]
+    # dsm.fill_base_to_height: the short-base pair (here the second) only fills the cells the other has none on
+    deps[0]["base_to_height"], deps[1]["base_to_height"] = 0.2, 0.09
+    f = stereo.fuse_dsm(out=str(tmp_path / "f.tif"), terrain_out=str(tmp_path / "ft.tif"), crs="EPSG:32630", res=0.5,
+                        bounds=[500000.0, 4000000.0, 500040.0, 4000030.0],
+                        options={"agree_m": None, "fill_base_to_height": 0.12}, deps=deps)
+    assert f["cells_filled"] == 60 * 20 and f["cells_with_height"] == r["cells_with_height"]
     # the STAC item, as the products write it (the catalog links it; the asset a GeoTIFF, not a COG)
     paths = report.stac_items({"dsm": r["dsm"]}, str(tmp_path / "stac"), {"dsm": r["stac"]})
     item = json.loads(Path(paths[1]).read_text())

@@ -81,6 +81,26 @@ def test_fuse_dsms_agreement():
     assert stats == {"cells_two_or_more_pairs": 2, "cells_one_pair": 1, "cells_rejected_by_agreement": 1}
 
 
+def test_fuse_dsms_short_base_pairs_only_fill():
+    """fill_only: the short-base pairs' DSMs (fused apart) give only the cells no other pair has a height on."""
+    from geoortho.grid import GeoGrid
+    from geoortho.stereo.dsm import GriddedDSM
+    from geoortho.stereo.fusion import fuse_dsms
+
+    grid = GeoGrid.from_bounds((0.0, 0.0, 4.0, 1.0), 1.0, "EPSG:32723")
+    nan = np.nan
+    layers = [[10.0, nan, 12.0, nan], [10.1, nan, nan, nan], [11.0, 20.0, 15.0, nan]]  # the last: short base
+    dsms = [GriddedDSM(grid, np.array([row]), np.array([[4, 4, 4, 0]]), np.array([[0.1, 0.1, 0.1, nan]]))
+            for row in layers]
+    fused, stats = fuse_dsms(dsms, agree_m=0.5, fill_only=[False, False, True])
+    np.testing.assert_allclose(fused.height[0], [10.05, 20.0, 12.0, nan])  # cell 1 only from the short base
+    assert stats["cells_filled"] == 1 and fused.count[0].tolist() == [8, 4, 4, 0]
+    plain, _ = fuse_dsms(dsms, agree_m=0.5)
+    assert np.isnan(plain.height[0, 2])  # 12 and 15 disagree: rejected when fused alike
+    same, _ = fuse_dsms(dsms, agree_m=0.5, fill_only=[True, True, True])  # all short: fused alike
+    np.testing.assert_array_equal(same.height, plain.height)
+
+
 def test_tiled_sgm_finds_a_shift_outside_one_tiles_range():
     """Two halves shifted by different disparities; the blocks' ranges say where each is; the tiles find both."""
     from geoortho.stereo.ranges import BlockRanges, tiled_sgm
@@ -173,6 +193,17 @@ def test_cli_triplet_prints_every_pair_and_its_reason(triplet, tmp_path, capsys)
         assert np.isfinite(ds.read(1)).sum() == summary["cells_with_height"]
 
 
+def test_cli_min_base_to_height_refuses_the_short_base_pairs(triplet, tmp_path, capsys):
+    scene, paths = triplet
+    out, rep = tmp_path / "dsm.tif", tmp_path / "run.json"
+    code, stdout, err = _run(capsys, *paths, "-o", out, "--report", rep, "--min-base-to-height", "0.2")
+    assert code == 0, err
+    assert stdout.count("not used: base/height 0.14") == 2 and "outside 0.2..1" in stdout
+    summary = json.loads(rep.read_text())
+    assert [p["selected"] for p in summary["pairs"]] == [True, False, False] and summary["pairs_used"] == 1
+    assert summary["pairs"][0]["base_to_height"] > 0.2
+
+
 # --- DEM-predicted ranges -----------------------------------------------------------------------------------------
 
 def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_path, capsys):
@@ -223,7 +254,7 @@ def test_tower_outside_the_tie_points_range_is_matched_with_the_dem(tower, tmp_p
 # --- the command line's errors -----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("case", ["one_image", "twice", "models", "margin", "cap", "overlap", "dem_missing",
-                                  "dem_vertical", "exists", "ranges_dem", "disparity_margin"])
+                                  "dem_vertical", "exists", "ranges_dem", "disparity_margin", "min_bh"])
 def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
     _, paths = triplet
     out = tmp_path / "d.tif"
@@ -239,7 +270,8 @@ def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
             "dem_vertical": ([*paths, "--dem", tower[2]], "state it with --dem-vertical"),
             "exists": ([*paths], "d.tif"),
             "ranges_dem": ([*paths, "--ranges", "dem"], "--ranges dem needs --dem DEM or --height H"),
-            "disparity_margin": ([*paths, "--disparity-margin", "20"], "--disparity-margin is for a pair")}[case]
+            "disparity_margin": ([*paths, "--disparity-margin", "20"], "--disparity-margin is for a pair"),
+            "min_bh": ([*paths, "--min-base-to-height", "1"], "--min-base-to-height must be in [0, 1)")}[case]
     if case == "exists":
         out.write_bytes(b"earlier")
     code, stdout, err = _run(capsys, *args[0], "-o", out)

@@ -90,6 +90,12 @@ SCHEMA: dict = {
                                         "chooses them: by the ground each adds times its base/height)."),
             "min_overlap": _key({"type": "number", "minimum": 0, "exclusiveMaximum": 1}, 0.3,
                                 "auto: the least overlap of a pair (the share of an image the other sees)."),
+            "min_base_to_height": _key({"type": "number", "minimum": 0, "exclusiveMaximum": 1}, 0.05,
+                                       "auto: the least base-to-height ratio of a pair (raising it leaves out "
+                                       "short-base pairs, and the ground only they see)."),
+            "fill_base_to_height": _key({"type": ["number", "null"], "minimum": 0}, None,
+                                        "Fusion: pairs whose base-to-height ratio is below this only fill the cells "
+                                        "no longer-base pair has a height on (null: every pair fused alike)."),
             "res": _key({"type": ["number", "null"], "exclusiveMinimum": 0}, None,
                         "DSM cell size in the output CRS's units (default: twice the output pixel size)."),
             "refine": _key({"type": "boolean"}, True, "Sub-pixel refinement of the disparities (refine_lk)."),

@@ -5,7 +5,7 @@ With ``dsm.enabled`` the graph gains one task per stereo pair and one fusion tas
 * **pairs**: listed in the job (``dsm.pairs``: pairs of image paths or names) or chosen as ``geoortho stereo``
   chooses them (:func:`auto_pairs`: :func:`geoortho.stereo.fusion.select_pairs` on the images' models, greedily by
   the ground each pair adds times its base-to-height ratio, at most ``dsm.max_pairs_per_image`` per image, overlaps
-  of at least ``dsm.min_overlap``);
+  of at least ``dsm.min_overlap``, base-to-height ratios of at least ``dsm.min_base_to_height``);
 * **a pair task** (:func:`pair_dsm`) makes the pair's DSM with the adjusted models when the job adjusts
   (:func:`geoortho.stereo.pipeline.stereo_dsm` for frame pairs, :func:`geoortho.stereo.satellite.satellite_dsm` for
   pushbroom and RPC pairs), gridded on the job's CRS at ``dsm.res`` (default twice the output pixel) on the lattice
@@ -103,7 +103,8 @@ def job_errors(settings: dict, folder: str, images) -> list[str]:
 
 # --- the pairs ---------------------------------------------------------------------------------------------------
 
-def auto_pairs(models, ground=None, *, images=None, max_pairs_per_image: int = 2, min_overlap: float = 0.3):
+def auto_pairs(models, ground=None, *, images=None, max_pairs_per_image: int = 2, min_overlap: float = 0.3,
+               min_base_to_height: float = 0.05):
     """The pairs ``geoortho stereo`` would choose for these models (:func:`geoortho.stereo.fusion.select_pairs` at
     the scene height where the models' centre rays meet ``ground``, the job's terrain, or without it from the tie
     points of ``images``: :func:`~geoortho.stereo.fusion.scene_height`): index pairs ``(i, j)`` in the order chosen,
@@ -111,7 +112,8 @@ def auto_pairs(models, ground=None, *, images=None, max_pairs_per_image: int = 2
     from ..stereo.fusion import scene_height, select_pairs
 
     h0 = scene_height(models, dem=ground, images=images)
-    choices = select_pairs(models, h0, min_overlap=min_overlap, max_pairs_per_image=max_pairs_per_image)
+    choices = select_pairs(models, h0, min_overlap=min_overlap, max_pairs_per_image=max_pairs_per_image,
+                           base_to_height=(min_base_to_height, 1.0))
     return [(c.i, c.j) for c in choices if c.selected], {"scene_height_m": h0,
                                                         "pairs": [c.as_dict() for c in choices]}
 
@@ -123,8 +125,9 @@ def stage_options(section: dict, res: float, terrain: dict | None = None) -> dic
     if ranges == "auto":
         ranges = "dem" if (terrain or {}).get("dem") else "full"
     return {"res": float(res), "refine": section["refine"], "margin_px": section["disparity_margin_px"],
-            "agree_m": section["agree_m"], "ranges": ranges, "dem_margin_m": float(section["dem_margin_m"]),
-            "pyramid_factor": int(section["pyramid_factor"]), "cost": section["cost"]}
+            "agree_m": section["agree_m"], "fill_base_to_height": section["fill_base_to_height"], "ranges": ranges,
+            "dem_margin_m": float(section["dem_margin_m"]), "pyramid_factor": int(section["pyramid_factor"]),
+            "cost": section["cost"]}
 
 
 def pair_name(image1: str, image2: str) -> str:
@@ -151,7 +154,7 @@ def dsm_tasks(tasks: list, job, plan, out: dict, adjust_key, *, version: str, co
         registry = _registry()
         models = [_model_for(im.image, im.model, s["sensor"], registry) for im in plan.images]
         pairs, choice = auto_pairs(models, _terrain(s["terrain"]), max_pairs_per_image=d["max_pairs_per_image"],
-                                   min_overlap=d["min_overlap"])
+                                   min_overlap=d["min_overlap"], min_base_to_height=d["min_base_to_height"])
         for c in choice["pairs"]:
             c["images"] = [os.path.basename(images[k]) for k in c["images"]]
     else:
@@ -306,10 +309,12 @@ def pair_dsm(*, images, models, sensor, crs, out, options, terrain=None, threads
             raise
         return {"outputs": [], "path": None, "images": list(images), "failed": exc.one_line()}
     from ..stereo.dsmfile import write_dsm
+    from ..stereo.fusion import pair_geometry
 
     write_dsm(out, dsm.grid, {"height_ellipsoid_m": dsm.height, "count": dsm.count, "spread_m": dsm.spread})
+    _, bh = pair_geometry(*ms, float(np.nanmedian(dsm.height)))  # at the pair's own heights (for the fusion)
     return {"outputs": [out], "path": out, "images": list(images), "summary": _summary(summary),
-}
+            "base_to_height": None if not np.isfinite(bh) else float(bh)}
 
 
 def _fusion_grid(pair_paths, crs, res, bounds):
@@ -360,7 +365,10 @@ def fuse_dsm(*, out, terrain_out, crs, res, bounds, options, choice=None, thread
 
     grid = _fusion_grid([d["path"] for d in done], crs, res, bounds)
     layers = [_on_grid(d["path"], grid) for d in done]
-    dsm, stats = fuse_dsms([GriddedDSM(grid, a[0], a[1], a[2]) for a in layers], agree_m=options["agree_m"] or 2 * res)
+    short = options.get("fill_base_to_height")  # pairs with a shorter base only fill what the others leave empty
+    fill_only = [bool(short) and d.get("base_to_height") is not None and d["base_to_height"] < short for d in done]
+    dsm, stats = fuse_dsms([GriddedDSM(grid, a[0], a[1], a[2]) for a in layers], agree_m=options["agree_m"] or 2 * res,
+                           fill_only=fill_only)
     n_pairs = np.sum([np.isfinite(a[0]) for a in layers], axis=0)
     terrain, code = fill_holes(dsm.height)
     with output_set():

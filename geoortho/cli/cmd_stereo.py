@@ -45,7 +45,7 @@ def _models(registry, images, model_files, manifest):
     return [c.open(registry, img) for c, img in zip(choices, images)]
 
 
-def _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap):
+def _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap, min_bh):
     if len(images) < 2:
         raise ConfigError(f"stereo takes two or more images, got {len(images)}", field="IMAGES")
     for p in images:
@@ -61,6 +61,8 @@ def _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap):
         raise ConfigError(f"--max-pairs-per-image must be at least 1, got {max_pairs}", field="--max-pairs-per-image")
     if not 0 <= min_overlap < 1:
         raise ConfigError(f"--min-overlap must be in [0, 1), got {min_overlap}", field="--min-overlap")
+    if not 0 <= min_bh < 1:
+        raise ConfigError(f"--min-base-to-height must be in [0, 1), got {min_bh}", field="--min-base-to-height")
 
 
 def _pair_lines(summary, images):
@@ -96,7 +98,7 @@ def _frame_line(summary):
     return line + f"; cost volume {summary['cost_volume'] / 1e6:.1f} M"
 
 
-def _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_pairs, min_overlap):
+def _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_pairs, min_overlap, min_bh):
     from ..stereo.fusion import fused_dsm, satellite_pair_dsm
     from ..stereo.pipeline import stereo_dsm
     from ..stereo.satellite import is_central
@@ -106,7 +108,7 @@ def _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_
     if len(images) > 2:
         return "fused", fused_dsm([d for d, _ in data], models, valids=[v for _, v in data], resolution_m=resolution_m,
                                   crs=grid_crs, dem=terrain, fusion=fusion, max_pairs_per_image=max_pairs,
-                                  min_overlap=min_overlap, **matching)
+                                  min_overlap=min_overlap, base_to_height=(min_bh, 1.0), **matching)
     (d1, v1), (d2, v2) = data
     if satellite:
         return "satellite", satellite_pair_dsm(d1, d2, *models, resolution_m=resolution_m, crs=grid_crs, valid1=v1,
@@ -165,12 +167,15 @@ def _matching(terrain, ranges, pyramid_factor, cost, dem_margin_m, margin_px, n_
               help="Three or more images: an image is in at most N of the chosen pairs.")
 @click.option("--min-overlap", type=float, default=0.3, show_default=True, metavar="F",
               help="Three or more images: a pair needs this fraction of each image seen by the other.")
+@click.option("--min-base-to-height", "min_bh", type=float, default=0.05, show_default=True, metavar="F",
+              help="Three or more images: a pair needs at least this base-to-height ratio (short bases give less "
+                   "precise heights; raising it leaves out along-strip pairs, and the ground only they see).")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write the run's summary (rectification report, disparity ranges, pairs, counts) as JSON.")
 @overwrite_option
 @click.pass_obj
 def command(registry, images, output, model_files, manifest, resolution_m, crs, terrain, dem_margin_m, ranges,
-            pyramid_factor, cost, margin_px, fusion, max_pairs, min_overlap, report_path, overwrite):
+            pyramid_factor, cost, margin_px, fusion, max_pairs, min_overlap, min_bh, report_path, overwrite):
     """The DSM of two or more frame or satellite (RPC, pushbroom) images from their images and models (rectify,
     census + SGM, triangulate, grid; three or more: pairs chosen from the models, fused).
 
@@ -181,7 +186,7 @@ def command(registry, images, output, model_files, manifest, resolution_m, crs, 
     """
     from ..crs import as_crs
 
-    _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap)
+    _check_args(images, resolution_m, dem_margin_m, max_pairs, min_overlap, min_bh)
     grid_crs = as_crs(crs, what="--crs") if crs is not None else None
     models = _models(registry, list(images), model_files, manifest)
     from ..stereo.satellite import is_central
@@ -192,7 +197,7 @@ def command(registry, images, output, model_files, manifest, resolution_m, crs, 
     extra = list(model_files) + ([manifest] if manifest else []) + list(getattr(terrain, "paths", []) or [])
     check_outputs(outputs, inputs=list(images) + extra, overwrite=overwrite)
     kind, (dsm, summary) = _run(images, models, terrain, resolution_m, grid_crs, matching, fusion, max_pairs,
-                                min_overlap)
+                                min_overlap, min_bh)
     from ..atomic import output_set, write_json
 
     with output_set():

@@ -229,9 +229,22 @@ def _stack_weighted_median(H, w):
     return np.where(cw[-1] > 0, med, np.nan)
 
 
-def fuse_dsms(dsms, *, agree_m: float, min_agree: int = 2, weights=None) -> tuple[GriddedDSM, dict]:
+def fuse_dsms(dsms, *, agree_m: float, min_agree: int = 2, weights=None, fill_only=None) -> tuple[GriddedDSM, dict]:
     """Per-cell median of pair DSMs on one grid with the agreement test (module docstring, ``"dsms"``);
-    ``weights`` (one per DSM): a weighted median of the agreeing pairs."""
+    ``weights`` (one per DSM): a weighted median of the agreeing pairs. ``fill_only`` (one bool per DSM): those
+    DSMs (short-base pairs, say) are fused apart and give only the cells none of the others has a height on
+    (``cells_filled`` in the stats)."""
+    if fill_only is not None and any(fill_only) and not all(fill_only):
+        main = [k for k, f in enumerate(fill_only) if not f]
+        rest = [k for k, f in enumerate(fill_only) if f]
+        pick = (lambda ks, w: None if w is None else [w[k] for k in ks])
+        a, stats = fuse_dsms([dsms[k] for k in main], agree_m=agree_m, min_agree=min_agree, weights=pick(main, weights))
+        b, more = fuse_dsms([dsms[k] for k in rest], agree_m=agree_m, min_agree=min_agree, weights=pick(rest, weights))
+        fill = ~np.any([np.isfinite(dsms[k].height) for k in main], axis=0) & np.isfinite(b.height)
+        stats = {k: v + more[k] for k, v in stats.items()}
+        stats["cells_filled"] = int(fill.sum())
+        return GriddedDSM(a.grid, np.where(fill, b.height, a.height), np.where(fill, b.count, a.count),
+                          np.where(fill, b.spread, a.spread)), stats
     H = np.stack([d.height for d in dsms])
     C = np.stack([d.count for d in dsms]).astype(np.float64)
     S = np.stack([d.spread for d in dsms])
