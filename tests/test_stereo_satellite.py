@@ -176,7 +176,7 @@ def test_geoortho_stereo_takes_an_rpc_pair_through_epipolar_tiles(pleiades, tmp_
               "--crs", "EPSG:32740"])
     cap = capsys.readouterr()
     assert exc.value.code == 0, cap.err
-    assert "epipolar tiles" in cap.out and "pointing correction" in cap.out
+    assert "epipolar tiles" in cap.out and "pointing correction" in cap.out and "held out" in cap.out
     with rasterio.open(out) as dsm, rasterio.open(d / "dsm_s2p.tif") as ref:
         assert dsm.count == 3 and dsm.tags()["VERTICAL_REFERENCE"] == "ellipsoid"
         h = dsm.read(1)
@@ -253,7 +253,8 @@ def test_column_profile_recovers_a_step_at_a_detector_column():
     from geoortho.stereo.pointing import fit_pointing, profile_at
 
     ties, step = _synthetic_pointing()
-    shifts, profile, inl, _ = fit_pointing(ties, 4, knot_px=16.0, span=(0, 1030))
+    fit = fit_pointing(ties, 4, knot_px=16.0, span=(0, 1030))
+    shifts, profile, inl = fit.shifts, fit.profile, fit.inliers
     g = profile_at(profile, ties.x2)
     far = np.abs(ties.x2 - 840) > 48  # away from the step (the penalty spreads it over three knots)
     assert inl.mean() > 0.95  # the points on the step itself may be outliers
@@ -262,6 +263,12 @@ def test_column_profile_recovers_a_step_at_a_detector_column():
     assert np.abs(shifts[ties.tile] + g - truth)[far].max() < 0.03
     assert np.ptp(g[far]) == pytest.approx(0.3, abs=0.03)
     assert profile_at((), ties.x2).max() == 0.0
+    # the correction's standard error describes its actual error (away from the step, which the penalty smooths)
+    se = np.concatenate([fit.se(k, ties.x2[ties.tile == k]) for k in range(4)])
+    err = np.concatenate([(shifts[k] + g - truth)[ties.tile == k] for k in range(4)])
+    far_k = np.concatenate([far[ties.tile == k] for k in range(4)])
+    assert 0.002 < np.median(se) < 0.01
+    assert np.sqrt(np.mean((err / se)[far_k] ** 2)) < 2.0
 
 
 def test_holdout_residuals_are_those_of_independent_points():
@@ -298,6 +305,9 @@ def test_pleiades_column_profile_removes_the_coherent_error(pleiades):
     assert p["holdout_p95_abs_px"] < 0.6 * p["holdout_shift_only_p95_abs_px"]
     assert p["holdout_median_abs_px"] < 0.05
     assert 0.4 < p["shift_px"] < 1.0
+    # the stated bound with the correction's uncertainty: what the held-out points' most precise fifth allows
+    assert p["correction_se_px"] < 0.03 and t.stated_vertical_px < p["vertical_bound_px"] < 0.1
+    assert p["holdout_precise_rms_px"] < 0.06
     t0 = pair_pointing(tiles, knot_px=None)[0]  # s2p's shift only: the same figures as the shift-only hold-out
     assert not t0.profile and t0.pointing["holdout_p95_abs_px"] == pytest.approx(p["holdout_shift_only_p95_abs_px"])
 

@@ -31,6 +31,9 @@ def _satellite_line(s):
         line += (f"; pointing correction {s['shift_px'][0]:.2f}..{s['shift_px'][1]:.2f} px, tie points after it: "
                  f"worst tile median {s['worst_tile_after_median_abs_px']:.3f} px, p95 "
                  f"{s['worst_tile_after_p95_abs_px']:.3f} px")
+        if "worst_tile_holdout_p95_abs_px" in s:  # independent tie points (held out of the correction's fit)
+            line += (f", held out: median {s['worst_tile_holdout_median_abs_px']:.3f} px, p95 "
+                     f"{s['worst_tile_holdout_p95_abs_px']:.3f} px")
     return line
 
 

@@ -14,7 +14,8 @@ et al. 2014). For a tile of image 1 and its height range ``[h_min, h_max]``:
 4. the pair's relative pointing error (what the models miss) is measured from SIFT tie points of the tile (found on the
    original image crops, independent of the models) as the median of their rectified row differences, and removed
    as a vertical shift of image 2 (s2p's pointing correction); the tie points' residual rows after the shift confirm
-   (or not) the stated figure.
+   (or not) the stated figure. :mod:`~geoortho.stereo.pointing` fits the pair's error over all tiles (a shift per
+   tile and a profile along image 2's columns, :attr:`EpipolarTile.profile`) and checks it on held-out tie points.
 
 Positions are GDAL pixel coordinates ``(col, row)`` in the original images and in the rectified tiles. The rectifying
 maps are 3 x 3 affine matrices, original -> rectified.

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PointingTies", "fit_pointing", "holdout_residuals", "pair_pointing", "profile_at"]
+__all__ = ["PointingFit", "PointingTies", "fit_pointing", "holdout_residuals", "pair_pointing", "profile_at"]
 
 
 @dataclass(frozen=True)
@@ -82,11 +82,34 @@ def _solve(ties: PointingTies, keep, w, n_tiles, knots, smooth):
         N[n_tiles:, n_tiles:] += smooth * wm * max(1.0, keep.sum() / m) * D.T @ D + 1e-9 * wm * np.eye(m)
         c = (wk[:, None] * B[keep]).sum(axis=0) / wk.sum()  # the gauge: the points' weighted mean of g is 0
         N[n_tiles:, n_tiles:] += 1e3 * wm * keep.sum() * np.outer(c, c)
-    sol = np.linalg.solve(N, rhs)
+    cov = np.linalg.inv(N)  # the weights are 1 / (scale sigma)^2: px^2
+    sol = cov @ rhs
     shifts, g = sol[:n_tiles], (sol[n_tiles:] if knots is not None else None)
     counts = np.bincount(ties.tile[keep], minlength=n_tiles)
     shifts[counts == 0] = np.nan
-    return shifts, g
+    return shifts, g, cov
+
+
+@dataclass(frozen=True)
+class PointingFit:
+    """:func:`fit_pointing`'s result: ``shifts`` (n_tiles,) NaN for a tile without points, ``profile``
+    ``(knots, values)`` or ``()``, ``inliers`` (n,), ``scale`` (n_tiles,) the factor each tile's spread asked of the
+    formal precisions, ``cov`` the covariance of ``(shifts, values)`` (px^2)."""
+
+    shifts: np.ndarray
+    profile: tuple
+    inliers: np.ndarray
+    scale: np.ndarray
+    cov: np.ndarray
+
+    def se(self, tile: int, x2):
+        """Standard error (px) of the correction ``shift[tile] + g(x2)`` at image 2's columns ``x2``."""
+        x2 = np.atleast_1d(np.asarray(x2, float))
+        e = np.zeros((x2.size, self.cov.shape[0]))
+        e[:, tile] = 1.0
+        if self.profile:
+            e[:, self.shifts.size:] = _basis(x2, self.profile[0])
+        return np.sqrt(np.einsum("ni,ij,nj->n", e, self.cov, e))
 
 
 def fit_pointing(ties: PointingTies, n_tiles: int, *, knot_px: float | None = 16.0, smooth: float = 1.0,
@@ -96,8 +119,7 @@ def fit_pointing(ties: PointingTies, n_tiles: int, *, knot_px: float | None = 16
     ``smooth``, in units of the weights per point per knot), fitted together by weighted least squares (weights
     ``1 / (scale sigma)^2``) with an outlier test: each tile's formal precisions scaled by the factor its residuals'
     spread asks for (as :func:`~geoortho.stereo.lsm.robust_mean`), a point more than ``k`` scaled sigmas off is
-    left out, until no change. Returns ``(shifts (n_tiles,) NaN for a tile without points, profile ((knots, values)
-    or ()), inliers (n,), scale (n_tiles,))``."""
+    left out, until no change. Returns a :class:`PointingFit`."""
     dv, s = ties.dv, ties.sigma
     keep = np.isfinite(dv) & np.isfinite(s) & (s > 0)
     knots = None
@@ -106,11 +128,11 @@ def fit_pointing(ties: PointingTies, n_tiles: int, *, knot_px: float | None = 16
         lo, hi = (float(x.min()), float(x.max())) if span is None else (float(span[0]), float(span[1]))
         knots = lo + np.arange(max(2, int(np.ceil((hi - lo) / knot_px)) + 1)) * float(knot_px)
     scale = np.ones(n_tiles)
-    shifts, g = np.full(n_tiles, np.nan), None
+    shifts, g, cov = np.full(n_tiles, np.nan), None, np.full((n_tiles, n_tiles), np.nan)
     for _ in range(max_rounds):
         if keep.sum() < 3:
             break
-        shifts, g = _solve(ties, keep, 1.0 / (scale[ties.tile] * s) ** 2, n_tiles, knots, smooth)
+        shifts, g, cov = _solve(ties, keep, 1.0 / (scale[ties.tile] * s) ** 2, n_tiles, knots, smooth)
         r = dv - np.nan_to_num(shifts)[ties.tile] - (0.0 if g is None else _basis(ties.x2, knots) @ g)
         for t in range(n_tiles):
             q = keep & (ties.tile == t)
@@ -121,9 +143,8 @@ def fit_pointing(ties: PointingTies, n_tiles: int, *, knot_px: float | None = 16
             break
         keep = new
     else:
-        shifts, g = _solve(ties, keep, 1.0 / (scale[ties.tile] * s) ** 2, n_tiles, knots, smooth)
-    profile = () if g is None else (knots, g)
-    return shifts, profile, keep, scale
+        shifts, g, cov = _solve(ties, keep, 1.0 / (scale[ties.tile] * s) ** 2, n_tiles, knots, smooth)
+    return PointingFit(shifts, () if g is None else (knots, g), keep, scale, cov)
 
 
 def _folds(xy1, n_folds, block_px, seed):
@@ -154,10 +175,10 @@ def holdout_residuals(ties: PointingTies, n_tiles: int, *, buffer_px: float = 31
             near[hits] = True
         train = ~test & ~near
         sub = PointingTies(*(a[train] for a in (ties.tile, ties.xy1, ties.x2, ties.dv, ties.sigma)))
-        shifts, profile, _, scale = fit_pointing(sub, n_tiles, **fit_options)
-        r = ties.dv[test] - shifts[ties.tile[test]] - profile_at(profile, ties.x2[test])
+        fit = fit_pointing(sub, n_tiles, **fit_options)
+        r = ties.dv[test] - fit.shifts[ties.tile[test]] - profile_at(fit.profile, ties.x2[test])
         out[test] = r  # an outlier of the fit without it: more than 3 of its tile's scaled sigmas off
-        inliers[test] = np.abs(r) <= 3.0 * scale[ties.tile[test]] * ties.sigma[test]
+        inliers[test] = np.abs(r) <= 3.0 * fit.scale[ties.tile[test]] * ties.sigma[test]
     return out, inliers
 
 
@@ -174,62 +195,79 @@ def _tile_ties(tiles):
         A2[1, 2] -= t.pointing.get("shift_px", 0.0)
         _, v1 = apply_affine(t.A1, *xy1.T)
         _, v2 = apply_affine(A2, *xy2.T)
-        v2 = v2 + profile_at(t.profile, xy2[:, 0])
         parts.append((np.full(len(sv), k), xy1, xy2[:, 0], v1 - v2, sv))
     if not parts:
         return None
     return PointingTies(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
 
-def _stats(r):
-    a = np.abs(r[np.isfinite(r)])
+def _stats(r, sigma):
+    """Held-out residuals' median and p95 of |r|, and the RMS of the most precise fifth (smallest ``sigma``): what a
+    geometric error left by the correction could be at most (the points' own errors add to it)."""
+    ok = np.isfinite(r)
+    a, sg = np.abs(r[ok]), sigma[ok]
     if a.size == 0:
         return {}
-    return {"median_abs_px": float(np.median(a)), "p95_abs_px": float(np.percentile(a, 95)), "n": int(a.size)}
+    best = sg <= np.percentile(sg, 20)
+    return {"median_abs_px": float(np.median(a)), "p95_abs_px": float(np.percentile(a, 95)), "n": int(a.size),
+            "precise_rms_px": float(np.sqrt(np.mean(a[best] ** 2))), "precise_sigma_px": float(np.median(sg[best]))}
+
+
+def _tile_info(t, k, ties, fit, r_fit):
+    """Tile ``k``'s ``pointing`` entries from the pair's fit: shift, residuals of the fitted points, the
+    correction's standard error over the tile and the bound it gives with the stated vertical disparity."""
+    s, inl = ties.tile == k, fit.inliers
+    r, sv = r_fit[s & inl], ties.sigma[s & inl]
+    rms = float(np.sqrt(np.mean(r * r)))
+    x2 = ties.x2[s]
+    se = float(fit.se(k, np.linspace(x2.min(), x2.max(), 33)).max())
+    info = {"shift_px": float(fit.shifts[k]), "shift_se_px": float(np.sqrt(fit.cov[k, k])),
+            "ties": int((s & inl).sum()), "outliers": int((s & ~inl).sum()),
+            "sigma_scale": float(fit.scale[k]), "corrected": True, "profile": bool(fit.profile),
+            "after_median_abs_px": float(np.median(np.abs(r))), "after_p95_abs_px": float(np.percentile(np.abs(r), 95)),
+            "after_max_abs_px": float(np.abs(r).max()), "after_rms_px": rms,
+            "after_rms_se_px": rms / float(np.sqrt(2.0 * max(1, r.size - 1))),
+            "noise_rms_px": float(np.sqrt(np.mean((fit.scale[k] * sv) ** 2))),
+            "formal_noise_rms_px": float(np.sqrt(np.mean(sv ** 2))),
+            "excess_rms_px": float(np.sqrt(max(0.0, rms * rms - float(np.mean(sv ** 2))))),
+            "correction_se_px": se, "vertical_bound_px": float(t.stated_vertical_px + 1.96 * se)}
+    if fit.profile:
+        g = profile_at(fit.profile, x2)
+        info["profile_range_px"] = [float(g.min()), float(g.max())]
+    return info
 
 
 def pair_pointing(tiles, *, knot_px: float | None = 16.0, smooth: float = 1.0, span=None, holdout: bool = True,
                   min_ties: int = 8, **holdout_options):
     """The tiles (with their tie points kept, :attr:`~geoortho.stereo.epipolar_tiles.EpipolarTile.ties`) with the
     pair's pointing error fitted over all of them (:func:`fit_pointing`: a shift per tile and, unless ``knot_px``
-    is None, the column profile over ``span`` of image 2's columns) and, with ``holdout``, each tile's held-out
+    is None, the column profile over ``span`` of image 2's columns). Each tile's ``pointing`` gets the fit's
+    figures, ``correction_se_px`` (the correction's worst standard error over the tile) and ``vertical_bound_px``
+    (the stated vertical disparity plus 1.96 of it: the corrected pair's bound) and, with ``holdout``, its held-out
     residuals (:func:`holdout_residuals`) of that model (``holdout_*``) and of a shift per tile only
-    (``holdout_shift_only_*``) in its ``pointing``. Tiles without tie points are returned unchanged."""
+    (``holdout_shift_only_*``). Tiles without ``min_ties`` tie points are returned unchanged."""
     from dataclasses import replace
 
     ties = _tile_ties(tiles)
     if ties is None:
         return list(tiles)
     n = len(tiles)
-    shifts, profile, inl, scale = fit_pointing(ties, n, knot_px=knot_px, smooth=smooth, span=span)
+    fit = fit_pointing(ties, n, knot_px=knot_px, smooth=smooth, span=span)
     if holdout:
-        r_model, ok_model = holdout_residuals(ties, n, knot_px=knot_px, smooth=smooth, span=span, **holdout_options)
-        r_shift, ok_shift = holdout_residuals(ties, n, knot_px=None, **holdout_options)
-    r_fit = ties.dv - np.nan_to_num(shifts)[ties.tile] - profile_at(profile, ties.x2)
+        checks = {"holdout": holdout_residuals(ties, n, knot_px=knot_px, smooth=smooth, span=span,
+                                               **holdout_options),
+                  "holdout_shift_only": holdout_residuals(ties, n, knot_px=None, **holdout_options)}
+    r_fit = ties.dv - np.nan_to_num(fit.shifts)[ties.tile] - profile_at(fit.profile, ties.x2)
     out = []
     for k, t in enumerate(tiles):
         s = ties.tile == k
-        if s.sum() == 0 or (inl & s).sum() < min_ties or not np.isfinite(shifts[k]):
+        if (fit.inliers & s).sum() < min_ties or not np.isfinite(fit.shifts[k]):
             out.append(t)
             continue
         A2 = t.A2.copy()
-        A2[1, 2] += shifts[k] - t.pointing.get("shift_px", 0.0)
-        r = r_fit[s & inl]
-        info = {**t.pointing, "shift_px": float(shifts[k]), "ties": int((s & inl).sum()),
-                "outliers": int((s & ~inl).sum()), "sigma_scale": float(scale[k]), "corrected": True,
-                "profile": bool(profile), "after_median_abs_px": float(np.median(np.abs(r))),
-                "after_p95_abs_px": float(np.percentile(np.abs(r), 95)), "after_max_abs_px": float(np.abs(r).max()),
-                "after_rms_px": float(np.sqrt(np.mean(r * r)))}
-        sv = ties.sigma[s & inl]
-        info.update({"after_rms_se_px": info["after_rms_px"] / float(np.sqrt(2.0 * max(1, r.size - 1))),
-                     "noise_rms_px": float(np.sqrt(np.mean((scale[k] * sv) ** 2))),
-                     "formal_noise_rms_px": float(np.sqrt(np.mean(sv ** 2))),
-                     "excess_rms_px": float(np.sqrt(max(0.0, info["after_rms_px"] ** 2 - float(np.mean(sv ** 2)))))})
-        if holdout:
-            for name, rr, ok in (("holdout", r_model, ok_model), ("holdout_shift_only", r_shift, ok_shift)):
-                info.update({f"{name}_{key}": v for key, v in _stats(rr[s & ok]).items()})
-        if profile:
-            g = profile_at(profile, ties.x2[s])
-            info["profile_range_px"] = [float(g.min()), float(g.max())]
-        out.append(replace(t, A2=A2, pointing=info, profile=profile))
+        A2[1, 2] += fit.shifts[k] - t.pointing.get("shift_px", 0.0)
+        info = {**t.pointing, **_tile_info(t, k, ties, fit, r_fit)}
+        for name, (rr, ok) in (checks.items() if holdout else ()):
+            info.update({f"{name}_{key}": v for key, v in _stats(rr[s & ok], ties.sigma[s & ok]).items()})
+        out.append(replace(t, A2=A2, pointing=info, profile=fit.profile))
     return out

@@ -3,8 +3,9 @@
 * :func:`epipolar_tiles`: image 1 cut into tiles; each tile's height range from tie points of the tile (SIFT on the
   original crops, triangulated through the models; the pair's range, widened, where a tile has too few), its local
   affine epipolar geometry (:mod:`~.epipolar_tiles`; a tile whose stated vertical disparity exceeds
-  ``max_vertical_px`` is split in four, down to ``min_tile_px``), and the pair's relative pointing error removed per
-  tile from the same tie points.
+  ``max_vertical_px`` is split in four, down to ``min_tile_px``), and the pair's relative pointing error from the same
+  tie points (least-squares matched), fitted over all tiles (:func:`~geoortho.stereo.pointing.pair_pointing`: a
+  shift per tile and a profile along image 2's columns) and checked on held-out tie points.
 * :func:`satellite_dsm`: each tile resampled, matched (census + SGM, ``refine_lk``), its matches taken back to the
   original pixels (exact inverse of the affines) and triangulated through the models themselves, all tiles' points
   gridded together (per-cell median).
