@@ -369,26 +369,31 @@ def open_orthos(paths, *, crs=None, resolution=None, allow_large: bool = False) 
 
 def _refuse_duplicates(paths):
     """The same file twice (by :func:`os.path.samefile`: links and other spellings too) would be mosaicked twice."""
-    seen = []
+    seen = {}  # (device, inode), what os.path.samefile compares -> position among the existing inputs
     for p in paths:
         if not os.path.exists(p):
             continue
-        for q in seen:
-            if os.path.samefile(p, q):
-                raise ConfigError(f"the same ortho is given twice (inputs {seen.index(q) + 1} and {len(seen) + 1})",
-                                  path=p)
-        seen.append(p)
+        st = os.stat(p)
+        key = (st.st_dev, st.st_ino)
+        if key in seen:
+            raise ConfigError(f"the same ortho is given twice (inputs {seen[key] + 1} and {len(seen) + 1})", path=p)
+        seen[key] = len(seen)
 
 
 def _check_overlaps(paths, boxes, rx, ry):
     """Each ortho must meet (overlap or touch, within a pixel) at least one other: a mosaic joins neighbours."""
     if len(boxes) < 2:
         return
-    for i, a in enumerate(boxes):
-        gaps = [max(b[0] - a[2], a[0] - b[2]) / rx for j, b in enumerate(boxes) if j != i]
-        gaps_y = [max(b[1] - a[3], a[1] - b[3]) / ry for j, b in enumerate(boxes) if j != i]
-        nearest = min(max(gx, gy) for gx, gy in zip(gaps, gaps_y))
-        if nearest > 1.0:
+    b = np.asarray(boxes, np.float64)
+    for i0 in range(0, len(b), 256):  # the pairs' gaps a block of rows at a time (memory ~ 256 x n)
+        a = b[i0:i0 + 256]
+        gx = np.maximum(b[None, :, 0] - a[:, None, 2], a[:, None, 0] - b[None, :, 2]) / rx
+        gy = np.maximum(b[None, :, 1] - a[:, None, 3], a[:, None, 1] - b[None, :, 3]) / ry
+        gap = np.maximum(gx, gy)
+        gap[np.arange(len(a)), np.arange(i0, i0 + len(a))] = np.inf  # not against itself
+        far = np.flatnonzero(gap.min(axis=1) > 1.0)
+        if far.size:
+            i, nearest = i0 + int(far[0]), float(gap[far[0]].min())
             raise ConfigError(f"the ortho overlaps none of the others (the nearest is {nearest:.0f} mosaic pixels "
                               "away): mosaic orthos that overlap, or make separate mosaics", path=paths[i])
 
