@@ -78,7 +78,9 @@ def _print_tile(t, n):
             if f"{key}_p95_abs_px" in p:
                 print(f"  held out, {name}: median {p[f'{key}_median_abs_px']:.3f}, p95 {p[f'{key}_p95_abs_px']:.3f} px"
                       f" ({p[f'{key}_n']} points; the most precise fifth, sigma {p[f'{key}_precise_sigma_px']:.3f}:"
-                      f" rms {p[f'{key}_precise_rms_px']:.3f} px)")
+                      f" rms {p[f'{key}_precise_rms_px']:.3f} px; the mean per 64-px cell, {p.get(f'{key}_cells', 0)}"
+                      f" cells: p95 {p.get(f'{key}_cells_p95_abs_px', np.nan):.3f} px, se"
+                      f" {p.get(f'{key}_cells_se_px', np.nan):.3f} px)")
     if q.get("corrected"):
         print(f"  NCC ties: {q['ties']}, shift {q['shift_px']:+.3f} px; after: median "
               f"{q['after_median_abs_px']:.3f}, p95 {q['after_p95_abs_px']:.3f} px (not held out)")

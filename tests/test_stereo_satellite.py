@@ -308,6 +308,8 @@ def test_pleiades_column_profile_removes_the_coherent_error(pleiades):
     # the stated bound with the correction's uncertainty: what the held-out points' most precise fifth allows
     assert p["correction_se_px"] < 0.03 and t.stated_vertical_px < p["vertical_bound_px"] < 0.1
     assert p["holdout_precise_rms_px"] < 0.06
+    # the field: held-out residuals averaged per 64-px cell
+    assert p["holdout_cells"] >= 20 and p["holdout_cells_p95_abs_px"] < 0.7 * p["holdout_shift_only_cells_p95_abs_px"]
     t0 = pair_pointing(tiles, knot_px=None)[0]  # s2p's shift only: the same figures as the shift-only hold-out
     assert not t0.profile and t0.pointing["holdout_p95_abs_px"] == pytest.approx(p["holdout_shift_only_p95_abs_px"])
 

@@ -201,16 +201,30 @@ def _tile_ties(tiles):
     return PointingTies(*(np.concatenate([p[i] for p in parts]) for i in range(5)))
 
 
-def _stats(r, sigma):
-    """Held-out residuals' median and p95 of |r|, and the RMS of the most precise fifth (smallest ``sigma``): what a
-    geometric error left by the correction could be at most (the points' own errors add to it)."""
+def _stats(r, sigma, xy1, cell_px: float = 64.0, min_cell: int = 5):
+    """Held-out residuals' median and p95 of |r|, the RMS of the most precise fifth (smallest ``sigma``: what a
+    geometric error left by the correction could be at most, the points' own errors adding to it), and the field:
+    the mean residual per ``cell_px`` cell of image 1 (cells with ``min_cell`` points or more), the p95 of its
+    absolute value over the cells and the median standard error of a cell's mean (its points' spread over root n)."""
     ok = np.isfinite(r)
-    a, sg = np.abs(r[ok]), sigma[ok]
+    r, sg, xy1 = r[ok], sigma[ok], xy1[ok]
+    a = np.abs(r)
     if a.size == 0:
         return {}
     best = sg <= np.percentile(sg, 20)
-    return {"median_abs_px": float(np.median(a)), "p95_abs_px": float(np.percentile(a, 95)), "n": int(a.size),
-            "precise_rms_px": float(np.sqrt(np.mean(a[best] ** 2))), "precise_sigma_px": float(np.median(sg[best]))}
+    out = {"median_abs_px": float(np.median(a)), "p95_abs_px": float(np.percentile(a, 95)), "n": int(a.size),
+           "precise_rms_px": float(np.sqrt(np.mean(a[best] ** 2))), "precise_sigma_px": float(np.median(sg[best]))}
+    _, cell = np.unique(np.floor(xy1 / cell_px).astype(np.int64), axis=0, return_inverse=True)
+    cell = cell.ravel()
+    n = np.bincount(cell)
+    use = n >= min_cell
+    if use.any():
+        mean = np.bincount(cell, r) / n
+        var = np.bincount(cell, r * r) / n - mean ** 2
+        se = np.sqrt(np.maximum(var, 0) / np.maximum(n - 1, 1))
+        out.update({"cells": int(use.sum()), "cells_p95_abs_px": float(np.percentile(np.abs(mean[use]), 95)),
+                    "cells_se_px": float(np.median(se[use]))})
+    return out
 
 
 def _tile_info(t, k, ties, fit, r_fit):
@@ -268,6 +282,6 @@ def pair_pointing(tiles, *, knot_px: float | None = 16.0, smooth: float = 1.0, s
         A2[1, 2] += fit.shifts[k] - t.pointing.get("shift_px", 0.0)
         info = {**t.pointing, **_tile_info(t, k, ties, fit, r_fit)}
         for name, (rr, ok) in (checks.items() if holdout else ()):
-            info.update({f"{name}_{key}": v for key, v in _stats(rr[s & ok], ties.sigma[s & ok]).items()})
+            info.update({f"{name}_{key}": v for key, v in _stats(rr[s & ok], ties.sigma[s & ok], ties.xy1[s & ok]).items()})
         out.append(replace(t, A2=A2, pointing=info, profile=fit.profile))
     return out
