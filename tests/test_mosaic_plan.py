@@ -64,3 +64,90 @@ def test_decimated_reads_go_by_strips(tmp_path, monkeypatch):
         monkeypatch.setattr(inputs, "DECIMATE_STRIP_PIXELS", 100)  # strips of one decimated row
         strips = oset.read_decimated(s, 8, 15, 28, 24, 2)
     assert np.array_equal(whole[0], strips[0]) and np.array_equal(whole[1], strips[1])
+
+
+# --- the cut: independent moves solved as one graph ------------------------------------------------------------------
+
+def _tiled_layers(n=4, size=40, step=28, seed=0):
+    """``n x n`` overlapping layers on a common scene, each with its own noise and a patch it disagrees on."""
+    from scipy import ndimage
+
+    from geoortho.mosaic import seams
+
+    rng = np.random.default_rng(seed)
+    shape = (step * (n - 1) + size, step * (n - 1) + size)
+    scene = ndimage.gaussian_filter(rng.standard_normal((3,) + shape), (0, 2, 2)) * 30 + 100
+    layers = []
+    for k in range(n * n):
+        r0, c0 = step * (k // n), step * (k % n)
+        data = scene[:, r0:r0 + size, c0:c0 + size] + rng.normal(0, 2, (3, size, size))
+        pr, pc = rng.integers(0, size - 10, 2)
+        data[:, pr:pr + 10, pc:pc + 10] += 50  # a car only this layer sees
+        valid = np.ones((size, size), bool)
+        valid[: rng.integers(0, 4), :] = False
+        ly = seams.Layer(k, r0, c0, data.astype(np.float32), valid)
+        ly.nadir = seams.footprint_nadir_cost(valid)
+        layers.append(ly)
+    seams.compute_features(layers)
+    return layers, shape
+
+
+def test_a_class_of_moves_as_one_graph_equals_them_one_by_one():
+    from geoortho.mosaic import expansion, seams
+
+    layers, shape = _tiled_layers()
+    labels = seams.initial_labels(layers, shape)
+    band = seams.seam_band(labels, seams.coverage_count(layers, shape), 8.0)
+    groups = expansion.classes(layers, band)
+    assert len(groups) < len(layers) and max(len(g) for g in groups) > 1
+    w = seams.SeamWeights()
+    stack = expansion.FeatureStack(layers)
+    scratch = expansion._Scratch(shape)
+    together, apart = labels.copy(), labels.copy()
+    for group in groups:
+        n1 = expansion._expand(together, band, group, stack, None, w, scratch)
+        n2 = sum(expansion._expand(apart, band, [ly], stack, None, w, scratch) for ly in group)
+        assert n1 == n2
+        assert np.array_equal(together, apart)
+    assert (scratch.alpha == -1).all() and (scratch.node == -1).all()  # reset after each move
+
+
+def test_batched_cut_is_as_good_as_label_by_label():
+    from geoortho.mosaic import expansion, seams
+
+    for seed in range(3):
+        layers, shape = _tiled_layers(seed=seed)
+        hag = np.zeros(shape, np.float32)
+        labels = seams.initial_labels(layers, shape)
+        band = seams.seam_band(labels, seams.coverage_count(layers, shape), 8.0)
+        w = seams.SeamWeights()
+        batched = expansion.cut(labels.copy(), layers, hag, band, w, 2)
+        one_by_one = expansion.cut(labels.copy(), layers, hag, band, w, 2, batched=False)
+        e0, e1, e2 = (seams.seam_energy(x, layers, hag, w) for x in (labels, one_by_one, batched))
+        assert e2 < e0 and e1 < e0
+        assert e2 <= e1 * 1.01, (seed, e1, e2)
+
+
+def test_per_pixel_differences_give_the_same_costs_as_gathering_every_edge():
+    from geoortho.mosaic import expansion, seams
+
+    layers, shape = _tiled_layers(n=3)
+    labels = seams.initial_labels(layers, shape)
+    stack = expansion.FeatureStack(layers)
+    rng = np.random.default_rng(1)
+    pr = rng.integers(0, shape[0], 3000)
+    pc = rng.integers(0, shape[1] - 1, 3000)
+    P, Q = (pr, pc), (pr, pc + 1)
+    Lp, Lq = labels[P], labels[Q]
+    La = rng.integers(0, 9, 3000).astype(np.int32)
+    h = rng.uniform(0, 3, 3000)
+    w = seams.SeamWeights()
+    nan = np.full(3000, np.nan, np.float32)  # the differences are float32, as _mean_abs gives
+    none = (nan, np.zeros(3000, bool), nan, np.zeros(3000, bool))
+    want = expansion._move_costs(stack, Lp, La, Lq, P, Q, h, w, none)
+    kp, kq = rng.random(3000) < 0.5, rng.random(3000) < 0.5
+    own_p = expansion._diff(stack, Lp, La, *P)
+    own_q = expansion._diff(stack, Lq, La, *Q)
+    got = expansion._move_costs(stack, Lp, La, Lq, P, Q, h, w, (own_p, kp, own_q, kq))
+    for a, b in zip(want, got):
+        assert np.array_equal(a, b)

@@ -28,7 +28,7 @@ import numpy as np
 from ..errors import ConfigError
 from . import filters  # scipy.ndimage's values, without importing SciPy
 from .distance import edt64, nearest_indices
-from .mincut import min_cut
+from .expansion import FeatureStack, _mean_abs, cut, edge_costs  # noqa: F401 (the cut's API, here)
 
 
 
@@ -209,186 +209,6 @@ def compute_features(layers: list[Layer], scale: float | None = None) -> float:
     return scale
 
 
-class FeatureStack:
-    """Every layer's features, validity and nadir cost in flat pixel-major arrays, gathered at any seam-grid pixels
-    by one fancy index (no per-label grouping): the cut's inner loop.
-
-    The layers' ``features`` become views into the stack (same values, ``(k, rows, cols)``), so the cut holds one
-    copy. A last row, invalid with zero features, stands for label -1 and for pixels outside a layer's box.
-    """
-
-    def __init__(self, layers: list[Layer]):
-        k = layers[0].features.shape[0]
-        sizes = [ly.valid.size for ly in layers]
-        self.n = int(sum(sizes))
-        self.features = np.zeros((self.n + 1, k), np.float32)
-        self.valid = np.zeros(self.n + 1, bool)
-        self.nadir_cost = np.zeros(self.n + 1, np.float32)
-        top = max(ly.index for ly in layers)
-        self.lut = np.full(top + 2, len(layers), np.int64)  # label + 1 -> position; -1 (and gaps) -> the last row
-        # per position (one more: the sentinel, an empty box at the last row)
-        self.ro = np.zeros(len(layers) + 1, np.int64)
-        self.co = np.zeros(len(layers) + 1, np.int64)
-        self.h = np.zeros(len(layers) + 1, np.int64)
-        self.w = np.zeros(len(layers) + 1, np.int64)
-        self.base = np.full(len(layers) + 1, self.n, np.int64)
-        at = 0
-        for j, ly in enumerate(layers):
-            h, w = ly.shape
-            self.lut[ly.index + 1] = j
-            self.ro[j], self.co[j], self.h[j], self.w[j], self.base[j] = ly.row_off, ly.col_off, h, w, at
-            block = self.features[at:at + h * w].reshape(h, w, k)
-            block[...] = np.moveaxis(ly.features, 0, -1)
-            ly.features = block.transpose(2, 0, 1)  # a view: the layer's own array can go
-            self.valid[at:at + h * w] = ly.valid.ravel()
-            if ly.nadir is not None:
-                self.nadir_cost[at:at + h * w] = ly.nadir.ravel()
-            at += h * w
-
-    def _flat(self, lab, rr, cc):
-        j = self.lut[np.asarray(lab) + 1]
-        r = rr - self.ro[j]
-        c = cc - self.co[j]
-        inside = (r >= 0) & (c >= 0) & (r < self.h[j]) & (c < self.w[j])
-        return np.where(inside, self.base[j] + r * self.w[j] + c, self.n)
-
-    def gather(self, lab, rr, cc):
-        """Features ``(n, k)`` and validity ``(n,)`` of layers ``lab`` at seam-grid pixels ``(rr, cc)``."""
-        flat = self._flat(lab, rr, cc)
-        return self.features[flat], self.valid[flat]
-
-    def nadir(self, lab, rr, cc):
-        """Nadir cost (float64) of layers ``lab`` at ``(rr, cc)``; 0 for label -1."""
-        return self.nadir_cost[self._flat(lab, rr, cc)].astype(np.float64)
-
-
-def _mean_abs(fa, fb):
-    """Mean over the features (columns) of ``|fa - fb|``, float32: the same sums and division as numpy's ``mean``
-    over the first axis of features stored band-major (so the labels do not change by a rounding)."""
-    d = np.abs(fa - fb)
-    s = d[:, 0].copy()
-    for j in range(1, d.shape[1]):
-        s += d[:, j]
-    return np.true_divide(s, np.intp(d.shape[1]), out=s, casting="unsafe")
-
-
-def _diff(stack, la, lb, rr, cc):
-    fa, oka = stack.gather(la, rr, cc)
-    fb, okb = stack.gather(lb, rr, cc)
-    return np.where(oka & okb, _mean_abs(fa, fb), np.nan)
-
-
-def edge_costs(stack, la, lb, p, q, hag, weights: SeamWeights):
-    """Seam cost of cutting between labels ``la`` (at p's side) and ``lb`` on edges p-q (0 where equal)."""
-    dp = _diff(stack, la, lb, *p)
-    dq = _diff(stack, la, lb, *q)
-    both = np.stack([dp, dq])
-    n = np.sum(np.isfinite(both), axis=0)
-    d = np.where(n > 0, np.nansum(both, axis=0) / np.maximum(n, 1), 1.0)
-    cost = weights.radiometric * d + weights.length
-    if hag is not None:
-        h = 0.5 * (hag[p] + hag[q])
-        cost = cost + weights.height * np.minimum(h, weights.height_saturation_m) / weights.height_saturation_m
-    cost = np.where((la == lb) | (la < 0) | (lb < 0), 0.0, cost)
-    return cost
-
-
-def _pair_cost(at, x, y, lx, ly, h, weights: SeamWeights):
-    """:func:`edge_costs` from features gathered in advance (``at[(name, end)] = (features, valid)``)."""
-    ds = []
-    for e in ("P", "Q"):
-        (fx, okx), (fy, oky) = at[(x, e)], at[(y, e)]
-        ds.append(np.where(okx & oky, _mean_abs(fx, fy), np.nan))
-    both = np.stack(ds)
-    n = np.sum(np.isfinite(both), axis=0)
-    d = np.where(n > 0, np.nansum(both, axis=0) / np.maximum(n, 1), 1.0)
-    cost = weights.radiometric * d + weights.length
-    if h is not None:
-        cost = cost + weights.height * np.minimum(h, weights.height_saturation_m) / weights.height_saturation_m
-    return np.where((lx == ly) | (lx < 0) | (ly < 0), 0.0, cost)
-
-
-def _move_costs(stack: FeatureStack, Lp, a: int, Lq, P, Q, h, weights: SeamWeights):
-    """Seam costs of edges P-Q for an alpha-expansion: ``A`` between their labels ``Lp`` and ``Lq``, ``B`` between
-    ``Lp`` and alpha, ``C`` between alpha and ``Lq``. Where ``Lp == Lq`` (all but the seam edges), ``A`` is 0 and
-    ``C`` is ``B`` (the cost is symmetric, to the bit): only the seam edges gather ``Lq``'s features."""
-    La = np.full(Lp.size, a, Lp.dtype)
-    at = {(n, e): stack.gather(lab, *pt) for n, lab in (("p", Lp), ("a", La)) for e, pt in (("P", P), ("Q", Q))}
-    B = _pair_cost(at, "p", "a", Lp, La, h, weights)
-    A, C = np.zeros(B.shape, B.dtype), B.copy()
-    s = np.flatnonzero(Lp != Lq)
-    if s.size:
-        sub = {k: (f[s], ok[s]) for k, (f, ok) in at.items()}
-        for e, pt in (("P", P), ("Q", Q)):
-            sub[("q", e)] = stack.gather(Lq[s], pt[0][s], pt[1][s])
-        hs = None if h is None else h[s]
-        A[s] = _pair_cost(sub, "p", "q", Lp[s], Lq[s], hs, weights)
-        C[s] = _pair_cost(sub, "a", "q", La[s], Lq[s], hs, weights)
-    return A, B, C
-
-
-def _expand(labels, band, alpha: Layer, stack: FeatureStack, hag, weights):
-    """One alpha-expansion move for layer ``alpha``; updates ``labels`` in place, returns pixels switched."""
-    R, C = labels.shape
-    r0 = max(0, alpha.row_off - 1)
-    c0 = max(0, alpha.col_off - 1)
-    r1 = min(R, alpha.row_off + alpha.shape[0] + 1)
-    c1 = min(C, alpha.col_off + alpha.shape[1] + 1)
-    L = labels[r0:r1, c0:c1]
-    va = np.zeros(L.shape, bool)
-    va[alpha.row_off - r0:alpha.row_off - r0 + alpha.shape[0],
-       alpha.col_off - c0:alpha.col_off - c0 + alpha.shape[1]] = alpha.valid
-    active = band[r0:r1, c0:c1] & va & (L != alpha.index) & (L >= 0)
-    n_act = int(active.sum())
-    if n_act == 0:
-        return 0
-    node = np.full(L.shape, -1, np.int64)
-    node[active] = np.arange(n_act)
-    a = alpha.index
-    delta = np.zeros(n_act, np.float64)
-    ar, ac = np.nonzero(active)
-    lp = L[ar, ac]
-    la = np.full(n_act, a)
-    delta += weights.nadir * (stack.nadir(la, ar + r0, ac + c0) - stack.nadir(lp, ar + r0, ac + c0))
-    us, vs, ks = [], [], []
-    H, W = L.shape
-    for dr, dc in ((0, 1), (1, 0)):
-        # edges (p, p + d) with p or p + d active, enumerated from the active pixels only
-        fwd = (ar + dr < H) & (ac + dc < W)
-        p1r, p1c = ar[fwd], ac[fwd]
-        back = (ar - dr >= 0) & (ac - dc >= 0)
-        p2r, p2c = ar[back] - dr, ac[back] - dc
-        keep2 = ~active[p2r, p2c]  # already counted from p when p is active
-        pr = np.concatenate([p1r, p2r[keep2]])
-        pc = np.concatenate([p1c, p2c[keep2]])
-        qr, qc = pr + dr, pc + dc
-        if pr.size == 0:
-            continue
-        P = (pr + r0, pc + c0)
-        Q = (qr + r0, qc + c0)
-        h = None if hag is None else 0.5 * (hag[P] + hag[Q])
-        A, B, Cc = _move_costs(stack, L[pr, pc], a, L[qr, qc], P, Q, h, weights)
-        ap, aq = active[pr, pc], active[qr, qc]
-        npn, nqn = node[pr, pc], node[qr, qc]
-        m = ap & ~aq  # q fixed at its label
-        np.add.at(delta, npn[m], Cc[m] - A[m])
-        m = ~ap & aq  # p fixed
-        np.add.at(delta, nqn[m], B[m] - A[m])
-        m = ap & aq
-        A2 = np.minimum(A[m], B[m] + Cc[m])
-        np.add.at(delta, npn[m], Cc[m] - A2)
-        np.add.at(delta, nqn[m], -Cc[m])
-        K = B[m] + Cc[m] - A2
-        us.append(npn[m])
-        vs.append(nqn[m])
-        ks.append(K)
-    switch = min_cut(n_act, np.concatenate(us) if us else np.zeros(0, np.int64),
-                      np.concatenate(vs) if vs else np.zeros(0, np.int64),
-                      np.concatenate(ks) if ks else np.zeros(0), delta)
-    L[ar[switch], ac[switch]] = a
-    return int(switch.sum())
-
-
 def _half_layer(ly: Layer) -> Layer:
     """A layer on the grid twice as coarse: 2 x 2 means of features and nadir, valid where all four are."""
     pr, pc = ly.row_off % 2, ly.col_off % 2
@@ -423,18 +243,6 @@ def valid_or(labels, layers, fallback):
         sl = ly.slices()
         ok[sl] |= (labels[sl] == ly.index) & ly.valid
     return np.where(ok, labels, fallback).astype(np.int32)
-
-
-def cut(labels, layers, hag, band, weights, cycles):
-    """Alpha-expansion over every layer, ``cycles`` passes (fewer when nothing changes), within ``band``; in place."""
-    stack = FeatureStack(layers)
-    for _ in range(int(cycles)):
-        changed = 0
-        for ly in layers:
-            changed += _expand(labels, band, ly, stack, hag, weights)
-        if changed == 0:
-            break
-    return labels
 
 
 def optimize_labels(labels: np.ndarray, layers: list[Layer], *, hag: np.ndarray | None = None,
