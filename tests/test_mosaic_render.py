@@ -58,3 +58,12 @@ def test_no_shortcut_changes_a_byte(block, tmp_path, monkeypatch):
     with rasterio.open(fast.path) as ds:
         assert ds.tags(ns="IMAGE_STRUCTURE").get("LAYOUT") == "COG"
     assert not list(tmp_path.glob("*part*")) and not list(tmp_path.glob(".*"))
+
+
+def test_labels_in_is_np_unique_of_the_labels():
+    from geoortho.mosaic.blend import labels_in
+
+    rng = np.random.default_rng(1)
+    for lab in (rng.integers(-1, 7, (30, 40)), np.full((5, 5), -1), np.zeros((0, 3), np.int64),
+                rng.integers(-3, 4, (9, 9)), np.array([[300, -1, 2]])):
+        assert labels_in(lab) == [int(i) for i in np.unique(lab) if i >= 0]

@@ -79,14 +79,24 @@ def _window(item, shape):
     return d, v, (slice(r, r + v.shape[0]), slice(c, c + v.shape[1]))
 
 
+def labels_in(labels: np.ndarray) -> list[int]:
+    """The labels >= 0 present in ``labels`` (small non-negative ints, -1 for none), ascending: ``np.unique``'s
+    answer by one counting pass instead of a sort."""
+    if labels.size == 0:
+        return []
+    if labels.min() < -1:  # not a label raster as the engine makes them: sort
+        return [int(i) for i in np.unique(labels) if i >= 0]
+    counts = np.bincount(labels.ravel() + 1, minlength=1)
+    return np.flatnonzero(counts[1:]).tolist()
+
+
 def hard(images, labels):
     """Each pixel from its labelled image; images is a dict ``label -> (data, valid[, (row, col)])``."""
     bands = next(iter(images.values()))[0].shape[0]
     out = np.zeros((bands,) + labels.shape, np.float32)
     for i, item in images.items():
         d, _, sl = _window(item, labels.shape)
-        m = labels[sl] == i
-        out[(slice(None),) + sl][:, m] = d[:, m]
+        np.copyto(out[(slice(None),) + sl], d, where=(labels[sl] == i)[None])
     return out
 
 
@@ -109,7 +119,7 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions) -> np.ndarray
         Zero where ``labels < 0``.
     """
     out = hard(images, labels)
-    present = [int(i) for i in np.unique(labels) if i >= 0]
+    present = labels_in(labels)
     if options.mode == "none" or len(present) < 2:
         return out
     if options.mode == "feather":
@@ -191,8 +201,11 @@ def _fill_outside(out, valid):
     """Fill pixels outside ``valid`` with the nearest valid pixel's value (so pyramids do not bleed zeros)."""
     if valid.all() or not valid.any():
         return out
-    idx = nearest_indices(~valid)
-    return out[:, idx[0], idx[1]]
+    outside = ~valid
+    idx = nearest_indices(outside)
+    res = out.copy()
+    res[:, outside] = out[:, idx[0][outside], idx[1][outside]]  # a valid pixel is its own nearest
+    return res
 
 
 def _seam_pixels(labels):
@@ -221,13 +234,23 @@ def _multiband(images, labels, present, out, options):
     acc = [None] * out.shape[0]
     for i in present:
         mask = _gauss((labels == i).astype(np.float32), sizes)
-        den = mask if den is None else [a + m for a, m in zip(den, mask)]
+        if den is None:
+            den = [m.copy() for m in mask]
+        else:
+            for a, m in zip(den, mask):
+                a += m
         d, v, sl = _window(images[i], labels.shape)
         for b in range(out.shape[0]):
             f = base[b].astype(np.float32, copy=True)
-            f[sl][v] = d[b][v]
-            part = [lk * mk for lk, mk in zip(_laplace(f, sizes), mask)]
-            acc[b] = part if acc[b] is None else [a + p for a, p in zip(acc[b], part)]
+            np.copyto(f[sl], d[b], where=v)
+            lap = _laplace(f, sizes)
+            for lk, mk in zip(lap, mask):
+                lk *= mk
+            if acc[b] is None:
+                acc[b] = lap
+            else:
+                for a, p in zip(acc[b], lap):
+                    a += p
     res = np.empty_like(out)
     for b in range(out.shape[0]):
         res[b] = _collapse([a / np.maximum(dn, 1e-6) for a, dn in zip(acc[b], den)])

@@ -41,7 +41,7 @@ from ..grid import GeoGrid
 from . import balance as _balance
 from . import seams as _seams
 from . import visible as _visible
-from .blend import BlendOptions, blend
+from .blend import BlendOptions, blend, labels_in
 from .inputs import OrthoSet, decimated
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg
@@ -418,7 +418,7 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
     best = np.full(labels.shape, np.inf, np.float32)
     fallback = np.full(labels.shape, -1, np.int32)
     near = orthos.overlapping(r0, c0, r1 - r0, c1 - c0)
-    present = set(np.unique(labels).tolist())
+    present = set(labels_in(labels))
 
     def take(sources):
         for s in sources:
@@ -444,7 +444,7 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
     if (~ok & (labels >= 0)).any() or (f > 1 and (labels < 0).any()):
         take([s for s in near if s.index not in present])
     labels = np.where(ok, labels, fallback)
-    final = set(np.unique(labels).tolist())
+    final = set(labels_in(labels))
     images = {i: p for i, p in images.items() if i in final}  # the fallback candidates no pixel took
     nb = len(plan_.bands)
     if images:
