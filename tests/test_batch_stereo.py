@@ -282,7 +282,7 @@ def test_the_job_makes_a_dsm_matching_the_truth_and_true_orthos_on_it(finished, 
     m = tour._ortho_against_truth(sc, surface, first.stem, first, 32, far)
     assert m.n >= 5 and m.rms_px < 0.5, m.as_dict()  # 0.35 px measured (the adjusted model and this DSM)
     assert (out / "orthomosaic" / "orthomosaic.tif").is_file()
-    seams = next(r for k, r in result.results.items() if k.startswith("seams-"))
+    seams = next(r for k, r in result.results.items() if k.startswith("seams-") and "quality_layers" in r)
     assert all(q and q.endswith(".quality.tif") for q in seams["quality_layers"])  # a true-ortho mosaic
 
 

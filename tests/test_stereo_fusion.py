@@ -400,3 +400,46 @@ def test_tower_is_matched_coarse_to_fine_without_a_dem(tower, tmp_path, capsys):
     x, y = grid.xy()
     inside = roof.contains(x, y)
     assert (np.abs(h[inside] - roof.roof_h_m) < 1.0).sum() >= 0.5 * inside.sum()  # the tower: as with the DEM
+
+
+def test_satellite_pair_coarse_to_fine_inside_its_tiles(data_dir, tmp_path, capsys):
+    """--ranges pyramid on an RPC pair: within each epipolar tile the blocks' ranges from the tile reduced four
+    times; the same DSM as each tile's whole range (the same tiles), from a smaller cost volume. Measured on this
+    384 x 256 crop (one tile): 0.94 of the cost volume, 99.6 % of the cells in common, median / p90 difference
+    0.0006 / 0.030 m."""
+    from conftest import need
+    from geoortho.crs import as_crs
+    from geoortho.plugins import load_plugins
+    from geoortho.stereo.fusion import satellite_pair_dsm
+    from geoortho.stereo.satellite import epipolar_tiles
+
+    d = data_dir / "pleiades-reunion-pair"
+    need(d / "img_01.tif")
+    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
+    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
+    lon, lat = m1.image_to_ground(np.array([512.0, 896.0]), np.array([384.0, 640.0]), 2320.0)
+    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
+    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
+    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 512, 384, 384, 256)
+    _crop_with_rpc(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
+    code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
+                             "EPSG:32740", "--ranges", "pyramid", "--report", rep)
+    assert code == 0, err
+    assert "ranges pyramid, cost volume" in stdout
+    s = json.loads(rep.read_text())
+    assert s["ranges"] == "pyramid" and s["cells_with_height"] > 20000
+    models = [load_plugins().open_for_image(str(tmp_path / n)) for n in ("a.tif", "b.tif")]
+    images = []
+    for n in ("a.tif", "b.tif"):
+        with rasterio.open(tmp_path / n) as src:
+            images.append(src.read(1).astype(np.float64))
+    tiles = epipolar_tiles(*images, *models)
+    full, s_full = satellite_pair_dsm(*images, *models, resolution_m=0.5, crs=as_crs("EPSG:32740"), tiles=tiles)
+    pyr, s_pyr = satellite_pair_dsm(*images, *models, grid=full.grid, tiles=tiles, ranges="pyramid")
+    assert s_full["ranges"] == "full" and s_pyr["ranges"] == "pyramid"
+    assert s_pyr["cost_volume"] < 0.98 * s_full["cost_volume"], (s_pyr["cost_volume"], s_full["cost_volume"])
+    both = np.isfinite(full.height) & np.isfinite(pyr.height)
+    assert both.sum() > 0.97 * np.isfinite(full.height).sum()
+    dh = np.abs(full.height - pyr.height)[both]
+    assert np.median(dh) < 0.01 and np.percentile(dh, 90) < 0.1
