@@ -204,8 +204,18 @@ class _Run:
     def __init__(self, args):
         import threading
 
-        self.proc = subprocess.Popen(CLI + [str(a) for a in args], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True)
+        # A signal ignored at exec stays ignored in the child, and the CLI keeps an inherited SIGINT ignore (nohup's
+        # and a background job's meaning): where pytest itself runs with SIGINT ignored (started with `&` from a
+        # script), the child is given the default disposition, as it has when the suite runs in the foreground.
+        ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        if ignored:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            self.proc = subprocess.Popen(CLI + [str(a) for a in args], stdout=subprocess.DEVNULL,
+                                         stderr=subprocess.PIPE, text=True)
+        finally:
+            if ignored:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
         self.lines = []
         self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stderr), daemon=True)
         self._reader.start()
