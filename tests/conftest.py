@@ -56,3 +56,16 @@ def batch_block(tmp_path_factory):
                                 n_gcp=8))
     out = tmp_path_factory.mktemp("batch-scene")
     return sc, write_scene(sc, out / "scene"), out
+
+
+def write_job(folder: Path, job: dict, **over) -> Path:
+    """``folder/job.yaml`` (the folder made if needed): ``job`` with each section of ``over`` merged into it (a dict
+    updates that section's keys, anything else replaces the section). The batch tests' job files."""
+    import yaml
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for k, v in over.items():
+        job[k] = {**job.get(k, {}), **v} if isinstance(v, dict) else v
+    p = folder / "job.yaml"
+    p.write_text(yaml.safe_dump(job))
+    return p

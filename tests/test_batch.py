@@ -22,6 +22,7 @@ pytest.importorskip("distributed")
 from geoortho.batch import JobError, load_job, run  # noqa: E402
 from geoortho.batch.schema import defaults, schema_json  # noqa: E402
 from geoortho.cli import main  # noqa: E402
+from conftest import write_job  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GEOORTHO = [sys.executable, "-m", "geoortho.cli"] if not (Path(sys.executable).parent / "geoortho").exists() \
@@ -36,17 +37,12 @@ def scene(batch_block):
 
 def _job(scene, folder: Path, **over) -> Path:
     sc, paths, _ = scene
-    folder.mkdir(parents=True, exist_ok=True)
     job = {"images": [str(Path(p)) for p in paths["images"].values()],
            "terrain": {"dem": str(paths["dsm"]), "dem_vertical": "ellipsoid", "dsm": str(paths["dsm"])},
            "output": {"res": sc.config.gsd_m},
            "mosaic": {"blend": "feather"},
            "cluster": {"workers": 2}}
-    for k, v in over.items():
-        job[k] = {**job.get(k, {}), **v} if isinstance(v, dict) else v
-    p = folder / "job.yaml"
-    p.write_text(yaml.safe_dump(job))
-    return p
+    return write_job(folder, job, **over)
 
 
 class _Result:

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-import yaml
 
 pytest.importorskip("distributed")
 
 from geoortho.batch import JobError, load_job, run, starter_job  # noqa: E402
 from geoortho.batch.stereo import EXTRAPOLATED, HOLE_FILLED, MEASURED, fill_holes  # noqa: E402
+from conftest import write_job  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,6 @@ def _job(scene, folder: Path, **over) -> Path:
     """A job whose terrain is only a rough constant height (the block's median ground): the DSM stage gives the
     orthos their terrain."""
     sc, paths, _ = scene
-    folder.mkdir(parents=True, exist_ok=True)
     job = {"images": [str(Path(p)) for p in paths["images"].values()],
            "terrain": {"height_m": round(float(np.median(sc.terrain.dtm)), 1)},
            "output": {"res": sc.config.gsd_m},
@@ -38,11 +37,7 @@ def _job(scene, folder: Path, **over) -> Path:
            "ortho": {"occlusion": "mask", "quality": True},
            "mosaic": {"blend": "feather"},
            "cluster": {"workers": 2}}
-    for k, v in over.items():
-        job[k] = {**job.get(k, {}), **v} if isinstance(v, dict) else v
-    p = folder / "job.yaml"
-    p.write_text(yaml.safe_dump(job))
-    return p
+    return write_job(folder, job, **over)
 
 
 # --- the pure parts ------------------------------------------------------------------------------------------------
