@@ -2,12 +2,15 @@
 
     .venv/bin/python benchmarks/batch.py                      # 200 images, every figure
     .venv/bin/python benchmarks/batch.py --images 40 --plan-images 2000 --repeat 1   # a quick look
+    .venv/bin/python benchmarks/batch.py --repeat 1 --scene /tmp/block200   # render the block once, reuse it after
 
 Figures (medians of ``--repeat`` runs; the machine's load average is printed, since it is shared):
 
 - ``wall 1 worker`` / ``wall 2 workers``: the job (orthos of every image, the seams, the mosaic's tile blocks and
   their assembly) on a LocalCluster of one and of two worker processes, each stage's wall time, and the parallel
-  efficiency ``T1 / (2 T2)`` of the ortho stage, of the mosaic's tiles and of the whole job (goal >= 0.8);
+  efficiency ``T1 / (2 T2)`` of the ortho stage, of the mosaic's tiles and of the whole job (goal >= 0.8), and what
+  the load on a shared machine changes least: the workers' occupancy (their task time over workers x wall), the
+  ratio of the orthos' task time and of the workers' CPU time on two workers to one (1.0 when nothing else ran);
 - ``scheduler overhead``: wall time per task of 1,000 tasks that do nothing, submitted like the job's (goal < 50 ms);
 - ``peak memory per worker``: the largest peak RSS of a worker process over the job (goal < 1.5 GB);
 - ``plan 10,000 images``: planning (footprints and the common grid) of a simulated 10,000-image block, time and
@@ -37,15 +40,28 @@ sys.path.insert(0, str(ROOT))
 GEOORTHO = str(Path(sys.executable).parent / "geoortho")
 
 
-def make_block(work: Path, n: int):
+#: The synthetic block's settings (``--scene DIR`` reuses a block rendered with them)
+BLOCK = dict(seed=11, width=200, height=150, supersample=1, buildings=False, n_check=0, n_gcp=0, radiometry=True)
+
+
+def make_block(folder: Path, n: int) -> dict:
+    """The synthetic block of ``n`` images in ``folder`` (rendered, or reused when ``folder`` holds one of these
+    settings): its images' glob, its DSM and its pixel size."""
+    import json
+
     from geoortho.synthetic.scene import SceneConfig, make_scene, write_scene
 
-    t0 = time.perf_counter()
-    sc = make_scene(SceneConfig(seed=11, n_images=n, width=200, height=150, supersample=1, buildings=False,
-                                n_check=0, n_gcp=0, radiometry=True, workers=os.cpu_count() or 1))
-    paths = write_scene(sc, work / "scene")
-    print(f"scene: {n} images of 200 x 150 px rendered in {time.perf_counter() - t0:.1f} s")
-    return sc, paths
+    meta = folder / "scene.json"
+    cfg = json.loads(meta.read_text())["config"] if meta.exists() else {}
+    if cfg.get("n_images") != n or any(cfg.get(k) != v for k, v in BLOCK.items()):
+        t0 = time.perf_counter()
+        sc = make_scene(SceneConfig(n_images=n, workers=os.cpu_count() or 1, **BLOCK))
+        write_scene(sc, folder)
+        print(f"scene: {n} images of 200 x 150 px rendered in {time.perf_counter() - t0:.1f} s")
+        cfg = json.loads(meta.read_text())["config"]
+    else:
+        print(f"scene: {n} images of 200 x 150 px reused from {folder}")
+    return {"images": str(folder / "images" / "*.tif"), "dsm": str(folder / "dsm.tif"), "gsd_m": cfg["gsd_m"]}
 
 
 #: The seams refined in blocks of 512 px (mosaic.seam_block; geoortho mosaic's default is 1024): this block's
@@ -53,15 +69,21 @@ def make_block(work: Path, n: int):
 SEAM_BLOCK = 512
 
 
-def job_file(work: Path, sc, paths, workers: int, *, mosaic=True, seam_block=SEAM_BLOCK) -> Path:
-    job = {"images": [str(work / "scene" / "images" / "*.tif")],
-           "terrain": {"dem": str(paths["dsm"]), "dem_vertical": "ellipsoid"},
-           "output": {"res": sc.config.gsd_m},
+def job_file(work: Path, block: dict, workers: int, *, mosaic=True, seam_block=SEAM_BLOCK) -> Path:
+    job = {"images": [block["images"]],
+           "terrain": {"dem": block["dsm"], "dem_vertical": "ellipsoid"},
+           "output": {"res": block["gsd_m"]},
            "mosaic": {"enabled": mosaic, "blend": "feather", "seam_block": seam_block},
            "cluster": {"workers": workers}}
     p = work / f"job-{workers}.yaml"
     p.write_text(yaml.safe_dump(job))
     return p
+
+
+def _cpu() -> float:
+    """CPU seconds of this process so far (user and system)."""
+    u = resource.getrusage(resource.RUSAGE_SELF)
+    return u.ru_utime + u.ru_stime
 
 
 def run_job(job: Path, out: Path, workers: int) -> dict:
@@ -86,9 +108,11 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
                 if e["name"] == "seams":
                     last["seam_plan"] = last["seams"]
 
+        cpu0, workers0 = _cpu(), c.run(_cpu)
         t0 = time.perf_counter()
         r = run(load_job(job), out, client=c, overwrite=True, progress=note)
         wall = time.perf_counter() - t0
+        cpu1, workers1 = _cpu(), c.run(_cpu)
         peaks = c.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
     # each stage's wall time: from the end of the one before (all its tasks wait for it) to its last task's end
     ends = [("ortho", last["ortho"] - last["start"]), ("seams", last["seams"] - last["ortho"]),
@@ -97,7 +121,8 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
             ("client", wall - (last["mosaic"] - last["start"]))]
     busy = sum(v for k, v in r.seconds.items() if k not in ("plan", "total"))
     return {"wall": wall, **{f"{k}_wall": v for k, v in ends}, "plan": r.seconds.get("plan", 0.0),
-            "occupancy": busy / (workers * wall),
+            "occupancy": busy / (workers * wall), "client_cpu": cpu1 - cpu0,
+            "worker_cpu": sum(workers1[w] - workers0[w] for w in workers1),
             "ortho": r.seconds.get("ortho", 0.0), "mosaic": r.seconds.get("seams", 0.0) + r.seconds.get("mosaic", 0.0),
             "peak_worker_bytes": max(peaks.values()), "tasks": len(r.ran)}
 
@@ -163,11 +188,13 @@ def main():
     ap.add_argument("--images", type=int, default=200)
     ap.add_argument("--plan-images", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scene", help="folder of the synthetic block: reused when it holds one of --images images, "
+                    "else rendered into it (default: rendered into a temporary folder)")
     a = ap.parse_args()
     print(f"load average at start: {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
     with tempfile.TemporaryDirectory(prefix="geoortho-bench-batch-") as tmp:
         work = Path(tmp)
-        sc, paths = make_block(work, a.images)
+        block = make_block(Path(a.scene) if a.scene else work / "scene", a.images)
         walls = {}
         from geoortho.batch import load_job
         from geoortho.batch.plan import make_plan
@@ -175,10 +202,10 @@ def main():
         from geoortho import __version__
         from geoortho.batch.graph import build_graph
 
-        warm = load_job(job_file(work, sc, paths, 1))  # the client's imports and plugins, before any clock
+        warm = load_job(job_file(work, block, 1))  # the client's imports and plugins, before any clock
         build_graph(warm, make_plan(warm), work / "warm", version=__version__)
         for workers in (1, 2):
-            job = job_file(work, sc, paths, workers)
+            job = job_file(work, block, workers)
             runs = [run_job(job, work / f"out-{workers}", workers) for _ in range(a.repeat)]
             walls[workers] = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
             w = walls[workers]
@@ -186,8 +213,9 @@ def main():
                   f"s, seams {w['seams_wall']:.1f} s (their plan {w['seam_plan_wall']:.1f} s, refinement "
                   f"{w['refine_wall']:.1f} s), tiles {w['tiles_wall']:.1f} s, assembly {w['assembly_wall']:.1f} s, "
                   f"in the client before and after the tasks {w['client_wall']:.1f} s); "
-                  f"{w['tasks']:.0f} tasks ({w['ortho']:.1f} task-s of orthos, {w['mosaic']:.1f} of mosaic); peak "
-                  f"worker RSS {w['peak_worker_bytes'] / 2**20:.0f} MB")
+                  f"{w['tasks']:.0f} tasks ({w['ortho']:.1f} task-s of orthos, {w['mosaic']:.1f} of mosaic); CPU "
+                  f"{w['worker_cpu']:.1f} s in the workers, {w['client_cpu']:.1f} s in the client and scheduler; "
+                  f"peak worker RSS {w['peak_worker_bytes'] / 2**20:.0f} MB")
         print("parallel efficiency T1 / (2 T2) on 2 workers (goal >= 0.8):")
         for k, what in (("ortho_wall", "ortho stage"), ("refine_wall", "seam refinement"),
                         ("tiles_wall", "mosaic tiles"), ("wall", "whole job")):
@@ -201,11 +229,13 @@ def main():
               "changes least)")
         print(f"  ortho task time on 2 workers / on 1: {walls[2]['ortho'] / walls[1]['ortho']:.2f} (1.0 when each "
               "worker has a core of its own; above it, the workers shared the cores with other work)")
+        print(f"  the workers' CPU time on 2 workers / on 1: {walls[2]['worker_cpu'] / walls[1]['worker_cpu']:.2f} "
+              "(the same work: above 1.0, what sharing the cores and memory cost them)")
         ov = statistics.median(scheduler_overhead() for _ in range(a.repeat))
         print(f"scheduler overhead: {ov * 1000:.2f} ms per task (goal < 50 ms)")
         dt, peak = plan_simulated(a.plan_images)
         print(f"plan {a.plan_images} images: {dt:.1f} s, peak {peak / 2**30:.2f} GB (goal < 30 s, < 2 GB)")
-        job = job_file(work, sc, paths, 2, mosaic=False)
+        job = job_file(work, block, 2, mosaic=False)
         r = resume_after_kill(job, work / "out-kill", a.images)
         redone = r["redone"] - (a.images - r["journalled_before_kill"])
         print(f"resume after kill -9: {r['journalled_before_kill']} tasks journalled before the kill, "

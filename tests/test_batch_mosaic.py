@@ -171,6 +171,38 @@ def test_the_refine_tasks_labels_are_the_single_process_refinement(finished):
     assert (parts != plan.upsampled(0, 0, *oset.grid.shape)).any()  # refined, not the coarse labels
 
 
+def test_the_seam_layers_read_in_parts_are_the_plans_own(finished, scene, tmp_path):
+    """The layer tasks' shares of the orthos on the seam grid, put together, are what engine.plan reads itself, and
+    the seams found from them are the plan's own: they do not depend on how many layer tasks there are."""
+    from geoortho.batch import tiles
+    from geoortho.mosaic import engine
+    from geoortho.mosaic.inputs import decimated, open_orthos
+
+    _, out, _, _, _ = finished
+    orthos = sorted(str(f) for f in (out / "orthophotos").glob("*.tif"))
+    g = tiles.grid(workdir=str(tmp_path), options=MOSAIC, deps=[{"path": f} for f in orthos])
+    parts = [tiles.layers(workdir=str(tmp_path), name=f"layers-{k}", part=k, parts=3, options=MOSAIC, deps=[g])
+             for k in range(3)]
+    got = sorted((ly for r in parts for ly in tiles._load(r["path"])["layers"]), key=lambda ly: ly.index)
+    config = tiles.mosaic_config(MOSAIC)
+    dsm = str(scene[1]["dsm"])
+    with tiles._env(), open_orthos(orthos) as oset:
+        factor = engine.seam_factor(oset.grid, config.max_seam_pixels, oset.sources)
+        ref = engine.read_layers(oset, decimated(oset.grid, factor), factor, config, engine._output_bands(oset, config))
+        whole = engine.plan(oset, config, dsm=dsm)
+    assert factor > 1 and [ly.index for ly in got] == [ly.index for ly in ref] == [0, 1, 2, 3]
+    for a, b in zip(got, ref):
+        assert (a.row_off, a.col_off) == (b.row_off, b.col_off)
+        for k in ("data", "valid", "nadir"):
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    s = tiles.seams(workdir=str(tmp_path / "seams"), dsm=dsm, options=MOSAIC, deps=[g, *parts])
+    planned = tiles._load(s["plan"])["plan"]
+    np.testing.assert_array_equal(planned.labels, whole.labels)
+    np.testing.assert_array_equal(planned.correction.gain, whole.correction.gain)
+    np.testing.assert_array_equal(planned.correction.offset, whole.correction.offset)
+    assert tiles.layer_tasks(4) == 1 and tiles.layer_tasks(200) == 8 and tiles.layer_tasks(10_000) == 16
+
+
 def test_a_job_stopped_midway_through_the_seams_refines_only_the_rest(scene, tmp_path):
     p = _job(scene, tmp_path)
     seen = []
