@@ -110,19 +110,6 @@ def tower_scene() -> dict:
     return out
 
 
-def _crop_with_rpc(src_path, dst_path, col0, row0, cols, rows):
-    import rasterio
-
-    with rasterio.open(src_path) as src:
-        data = src.read(window=rasterio.windows.Window(col0, row0, cols, rows))
-        rpc = src.rpcs
-        rpc.samp_off -= col0
-        rpc.line_off -= row0
-    with rasterio.open(dst_path, "w", rpcs=rpc, driver="GTiff", width=cols, height=rows, count=1,
-                       dtype=data.dtype.name) as dst:
-        dst.write(data)
-
-
 def _on_grid(height, grid, ref):
     from rasterio.warp import Resampling, reproject
 
@@ -143,6 +130,7 @@ def pleiades_three(data_dir) -> dict:
     from geoortho.plugins import load_plugins
     from geoortho.stereo.fusion import fused_dsm
     from geoortho.stereo.satellite import dsm_difference
+    from geoortho_rpc.writers import write_rpc_crop
 
     d = os.path.join(data_dir, "pleiades-reunion-pair")
     reg = load_plugins()
@@ -156,7 +144,7 @@ def pleiades_three(data_dir) -> dict:
         images, models = [], []
         for k, (src, *win) in enumerate(crops):
             path = os.path.join(tmp, f"{k}.tif")
-            _crop_with_rpc(src, path, *win)
+            write_rpc_crop(src, path, *win)
             models.append(reg.open_for_image(path))
             with rasterio.open(path) as ds:
                 images.append(ds.read(1).astype(np.float64))

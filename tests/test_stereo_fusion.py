@@ -9,6 +9,7 @@ import rasterio
 
 from geoortho.cli import main
 from geoortho.synthetic.stereo_scenes import scene_arrays, stereo_scene, truth_on
+from geoortho_rpc.writers import write_rpc_crop
 
 
 @pytest.fixture(scope="module")
@@ -281,18 +282,6 @@ def test_bad_inputs_one_line_exit_2(triplet, tower, tmp_path, capsys, case):
 
 # --- satellite images: the Pleiades pair is two images only; two crops of one acquisition make a third ------------
 
-def _crop_with_rpc(src_path, dst_path, col0, row0, cols, rows):
-    """A crop of an RPC image with its RPCs moved to the crop's pixels."""
-    with rasterio.open(src_path) as src:
-        data = src.read(window=rasterio.windows.Window(col0, row0, cols, rows))
-        rpc = src.rpcs
-        rpc.samp_off -= col0
-        rpc.line_off -= row0
-    with rasterio.open(dst_path, "w", rpcs=rpc, driver="GTiff", width=cols, height=rows, count=1,
-                       dtype=data.dtype.name) as dst:
-        dst.write(data)
-
-
 def test_satellite_images_fuse_by_their_pair_dsms(data_dir, tmp_path, capsys):
     """Two overlapping crops of img_01 (one acquisition: no stereo base between them, so that pair is refused by its
     base/height) and the part of img_02 that sees both: the two real pairs are matched in epipolar tiles on one grid
@@ -309,9 +298,9 @@ def test_satellite_images_fuse_by_their_pair_dsms(data_dir, tmp_path, capsys):
     lon, lat = m1.image_to_ground(np.array([384.0, 736.0]), np.array([384.0, 640.0]), 2320.0)
     x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
     c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
-    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 224, 256)
-    _crop_with_rpc(d / "img_01.tif", tmp_path / "b.tif", 512, 384, 224, 256)
-    _crop_with_rpc(d / "img_02.tif", tmp_path / "c.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 224, 256)
+    write_rpc_crop(d / "img_01.tif", tmp_path / "b.tif", 512, 384, 224, 256)
+    write_rpc_crop(d / "img_02.tif", tmp_path / "c.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
     out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
     paths = [tmp_path / n for n in ("a.tif", "b.tif", "c.tif")]
     code, stdout, err = _run(capsys, *paths, "-o", out, "--res", "0.5", "--crs", "EPSG:32740", "--report", rep)
@@ -350,8 +339,8 @@ def test_satellite_pair_with_a_dem_takes_the_tiles_heights_from_it(data_dir, tmp
     lon, lat = m1.image_to_ground(np.array([384.0, 640.0]), np.array([384.0, 640.0]), 2320.0)
     x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
     c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
-    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 256, 256)
-    _crop_with_rpc(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 256, 256)
+    write_rpc_crop(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
     out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
     code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
                              "EPSG:32740", "--dem", d / "dsm_s2p.tif", "--dem-vertical", "ellipsoid",
@@ -420,8 +409,8 @@ def test_satellite_pair_coarse_to_fine_inside_its_tiles(data_dir, tmp_path, caps
     lon, lat = m1.image_to_ground(np.array([512.0, 896.0]), np.array([384.0, 640.0]), 2320.0)
     x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
     c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
-    _crop_with_rpc(d / "img_01.tif", tmp_path / "a.tif", 512, 384, 384, 256)
-    _crop_with_rpc(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", 512, 384, 384, 256)
+    write_rpc_crop(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
     out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
     code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
                              "EPSG:32740", "--ranges", "pyramid", "--report", rep)

@@ -79,6 +79,47 @@ def write_rpc_tags(path, rpc: RPC, *, size=None, replace: bool = False) -> str:
     return p
 
 
+
+def write_rpc_crop(src, dst, col0: int, row0: int, cols: int, rows: int) -> str:
+    """Write a window of an RPC image as a GeoTIFF whose RPCs are the source's moved to the window's pixels.
+
+    Parameters
+    ----------
+    src : str or os.PathLike
+        A raster with RPCs (GDAL's ``RPC`` metadata).
+    dst : str or os.PathLike
+        The crop, written atomically: the window's pixels, every band, the source's data type and the RPCs with
+        ``SAMP_OFF - col0`` and ``LINE_OFF - row0``, so a ground point is at ``(col - col0, row - row0)`` in the crop
+        when it is at ``(col, row)`` in the source (GDAL's pixel convention in both).
+    col0, row0 : int
+        The window's first column and row in the source; ``cols`` x ``rows`` pixels.
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    import rasterio
+    from rasterio.windows import Window
+
+    from geoortho.raster import open_ungeoreferenced
+
+    s = os.fspath(src)
+    with open_ungeoreferenced(s) as ds:
+        data = ds.read(window=Window(col0, row0, cols, rows))
+        rpc = ds.rpcs
+    if rpc is None:
+        raise InputFileError("the image has no RPCs to crop with", path=s)
+    rpc.samp_off -= col0
+    rpc.line_off -= row0
+    p = os.fspath(dst)
+    _check_folder(p)
+    with atomic_output(p, mkdir=False) as tmp:
+        with rasterio.open(tmp, "w", rpcs=rpc, driver="GTiff", width=cols, height=rows, count=data.shape[0],
+                           dtype=data.dtype.name) as out:
+            out.write(data)
+    return p
+
 def _gdal_tags(rpc: RPC) -> dict:
     d = rpc.to_dict()
     if rpc.err_bias is None:
