@@ -359,8 +359,8 @@ def test_satellite_pair_with_a_dem_takes_the_tiles_heights_from_it(data_dir, tmp
 def test_tower_is_matched_coarse_to_fine_without_a_dem(tower, tmp_path, capsys):
     """--ranges pyramid over a range wide enough for the tower (the tie points' plus 40 px): the same DSM as one SGM
     over that whole range (cells, heights, the tower's roof), from a smaller cost volume. Measured: 0.68 of the
-    cost volume, 11 478 cells against 11 293, median difference 0.00003 m, median / p90 |dh| against the truth
-    0.090 / 0.760 m against 0.087 / 0.724 m, the roof matched."""
+    cost volume, 11 122 cells against 11 098, median difference 0.00003 m, median / p90 |dh| against the truth
+    0.087 / 0.707 m against 0.086 / 0.712 m, 41 of the roof's 64 cells."""
     from geoortho.grid import GeoGrid
     from geoortho.stereo.pipeline import stereo_dsm
 
