@@ -8,7 +8,8 @@ their spread (median absolute deviation, metres); tagged ``VERTICAL_REFERENCE=el
 (models that are not central projections) in epipolar tiles (``geoortho.stereo.satellite``). With three or more
 images the pairs are chosen from the models (overlap, base-to-height ratio, a cap per image), each matched, and all
 fused into one DSM (``geoortho.stereo.fusion``); ``--dem`` predicts the disparity ranges from a DEM
-(``geoortho.stereo.ranges``) instead of from the tie points alone.
+(``geoortho.stereo.ranges``) instead of from the tie points alone, ``--ranges pyramid`` from a coarser level of the
+pair; ``--cost ncc`` matches with NCC instead of census.
 """
 
 from __future__ import annotations
