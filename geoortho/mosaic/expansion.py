@@ -65,7 +65,7 @@ class FeatureStack:
     def gather(self, lab, rr, cc):
         """Features ``(n, k)`` and validity ``(n,)`` of layers ``lab`` at seam-grid pixels ``(rr, cc)``."""
         flat = self._flat(lab, rr, cc)
-        return self.features[flat], self.valid[flat]
+        return np.take(self.features, flat, axis=0), self.valid[flat]  # take: 2 to 3 times faster on rows
 
     def nadir(self, lab, rr, cc):
         """Nadir cost (float64) of layers ``lab`` at ``(rr, cc)``; 0 for label -1."""
