@@ -57,6 +57,7 @@ def scene(tmp_path_factory):
     return sc, write_scene(sc, tmp_path_factory.mktemp("batch-marks-scene") / "scene")
 
 
+@pytest.mark.slow  # 20-90 s on the shared machine: the scene's rendering, and each mark marched alone down its ray
 def test_a_blundered_mark_is_flagged_and_both_figures_given(scene, tmp_path):
     """One check-point mark moved by 40 px (8 m at 0.2 m, another feature): flagged as an outlier with its offset,
     the figure with every mark carries it, the figure without flagged marks is that of exact marks."""

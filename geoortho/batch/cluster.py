@@ -55,6 +55,35 @@ def scratch_directory(path: str | None = None):
         shutil.rmtree(path, ignore_errors=True)
 
 
+def _exit_now():
+    import sys
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(0)
+
+
+def _quick_exit():
+    """A worker plugin: a LocalCluster's worker process, once its worker has closed, exits at once instead of tearing
+    its interpreter down (1-5 s on a loaded machine, where the nanny waits 4 s and then kills it with a warning,
+    "Worker process still alive after 4.0 seconds, killing"). Its tasks' outputs are on disk by then (written,
+    closed and renamed by the tasks); it has nothing else to write."""
+    from distributed import WorkerPlugin
+
+    class QuickExit(WorkerPlugin):
+        name = "geoortho-quick-exit"
+
+        def teardown(self, worker):
+            import atexit
+
+            atexit.register(_exit_now)  # registered last, run first: after the worker and its threads stopped
+
+    return QuickExit()
+
+
 @contextlib.contextmanager
 def client_for(scheduler: str | None, *, workers: int | None = None, security=None, scratch: str | None = None):
     """A Dask client: to ``scheduler`` when given, else to a new loopback-only LocalCluster (closed on exit) whose
@@ -91,6 +120,7 @@ def client_for(scheduler: str | None, *, workers: int | None = None, security=No
         try:
             client = Client(cluster)
             try:
+                client.register_plugin(_quick_exit())
                 yield client
             finally:
                 client.close()
