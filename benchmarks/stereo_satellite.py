@@ -1,6 +1,7 @@
 """The Pleiades pair (La Reunion) through epipolar tiles, against s2p's DSM of the same pair, in one run.
 
     .venv/bin/python benchmarks/stereo_satellite.py [--tile 512] [--data DIR] [--no-dsm] [--residuals]
+        [--lsm-half-size 15]
 
 Prints each tile's stated vertical disparity (the affine model against the RPCs over the tile's height range) and the
 bound with the pointing correction's uncertainty, and the tie points' residual rows after the correction, **held
@@ -35,14 +36,14 @@ def _table(title, labels, groups):
                   f"p95 {np.percentile(a, 95):.3f} px")
 
 
-def residual_tables(tiles, model1, model2, span):
+def residual_tables(tiles, model1, model2, span, buffer_px):
     """The held-out residuals (shift only, shift + profile) against position, height and the points' precision."""
     from geoortho.stereo.dsm import triangulate
     from geoortho.stereo.pointing import _tile_ties, holdout_residuals
 
     ties = _tile_ties(tiles)
-    both = {"shift per tile": holdout_residuals(ties, len(tiles), knot_px=None),
-            "shift + column profile": holdout_residuals(ties, len(tiles), span=span)}
+    both = {"shift per tile": holdout_residuals(ties, len(tiles), knot_px=None, buffer_px=buffer_px),
+            "shift + column profile": holdout_residuals(ties, len(tiles), span=span, buffer_px=buffer_px)}
     xy2 = np.concatenate([t.ties[1] for t in tiles if t.ties and len(t.ties[0])])
     _, _, h, _ = triangulate(model1, model2, ties.xy1, xy2)
     x, y = ties.xy1.T
@@ -90,6 +91,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tile", type=int, default=512)
     ap.add_argument("--no-dsm", action="store_true", help="the tiles only (no DSM, no comparison with s2p)")
+    ap.add_argument("--lsm-half-size", type=int, default=15, help="the least-squares templates' half size (px)")
     ap.add_argument("--residuals", action="store_true", help="tabulate the held-out residuals (position, height)")
     ap.add_argument("--data", default=os.environ.get("GEOORTHO_TEST_DATA",
                                                       str(Path(__file__).resolve().parents[2] / "shared" / "data")))
@@ -113,13 +115,13 @@ def main(argv=None):
         ref = src.read(1).astype(np.float64)
         grid = GeoGrid(as_crs(src.crs.to_wkt()), src.transform, ref.shape)
     t0, c0 = time.perf_counter(), time.process_time()
-    tiles = epipolar_tiles(*images, *models, tile_px=args.tile)
+    tiles = epipolar_tiles(*images, *models, tile_px=args.tile, lsm_half_size=args.lsm_half_size)
     t1, c1 = time.perf_counter(), time.process_time()
     ncc = epipolar_tiles(*images, *models, tile_px=args.tile, lsm_half_size=None)
     for t, n in zip(tiles, ncc):
         _print_tile(t, n)
     if args.residuals:
-        residual_tables(tiles, *models, (0.0, float(images[1].shape[1])))
+        residual_tables(tiles, *models, (0.0, float(images[1].shape[1])), 2 * args.lsm_half_size + 1)
     out = {**tiles_summary(tiles), "tiles_s": round(t1 - t0, 1), "tiles_cpu_s": round(c1 - c0, 1),
            "load_average": os.getloadavg()[0]}
     if not args.no_dsm:

@@ -81,3 +81,36 @@ def test_robust_mean_weights_scales_and_rejects():
     assert not inl[:12].any() and inl[12:].mean() > 0.98
     assert 1.6 < scale < 2.4
     assert abs(mean - 0.7) < 4 * se and se < 0.01
+
+
+def test_lsm_quadratic_along_the_lines_keeps_relief_out_of_the_rows():
+    """Relief that is not a plane inside a template (a displacement along the epipolar direction x varying as
+    1.5 sin(x / 9) cos(y / 11) px) leaks into the rows of an affine match through the texture's diagonal structure;
+    a quadratic along the lines (``along_degree=2``) keeps it out: the rows' error 4 times smaller."""
+    a = _texture()
+    rows, cols = a.shape
+    ty = -0.37
+
+    def d(x, y):
+        return 1.5 * np.sin(x / 9.0) * np.cos(y / 11.0)
+
+    v, u = np.mgrid[0:rows, 0:cols] + 0.5
+    y, x = v - ty, u.copy()
+    for _ in range(30):  # image 2 at (u, v) shows image 1 at (x, v - ty) with x + d(x, y) = u
+        x = u - d(x, y)
+    b = ndimage.map_coordinates(a, [y - 0.5, x - 0.5], order=3, mode="reflect")
+    b = b + np.random.default_rng(1).normal(0, 5.0, a.shape)
+    c1 = np.floor(np.random.default_rng(4).uniform(60, 200, (150, 2))) + 0.5
+    truth = np.column_stack([c1[:, 0] + d(*c1.T), c1[:, 1] + ty])
+    e = 1e-4  # the local affine to start from: d's derivatives
+    J = np.zeros((150, 2, 2))
+    J[:, 0, 0] = 1 + (d(c1[:, 0] + e, c1[:, 1]) - d(c1[:, 0] - e, c1[:, 1])) / (2 * e)
+    J[:, 0, 1] = (d(c1[:, 0], c1[:, 1] + e) - d(c1[:, 0], c1[:, 1] - e)) / (2 * e)
+    J[:, 1, 1] = 1.0
+    rms = {}
+    for deg in (1, 2):
+        res = lsm_refine(a, b, c1, truth + [0.3, 0.2], jacobian=J, along=np.array([1.0, 0.0]), half_size=10,
+                         along_degree=deg)
+        assert res.ok.mean() > 0.95
+        rms[deg] = np.sqrt(np.mean((res.xy2 - truth)[res.ok, 1] ** 2))
+    assert rms[2] < 0.015 and rms[1] > 3 * rms[2]

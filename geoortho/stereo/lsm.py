@@ -10,7 +10,10 @@ positions). ``A`` is either free (the 2-D affine LSM: eight unknowns) or, given 
 epipolar lines, ``A = A0 + m w^T``: the start's affine ``A0`` (the pair's local affine geometry) changed only along
 the epipolar lines (six unknowns). The second is the epipolar pair's exact local model (relief moves a point along
 its epipolar line only), so a slope or a depth edge inside the template cannot pull the match across the lines,
-which is what a vertical-disparity check measures.
+which is what a vertical-disparity check measures. ``along_degree=2`` lets the displacement along the lines be a
+quadratic function of the template's offsets (three more unknowns): relief that is not a plane inside the template
+(a ridge, a bush) moves its pixels along the lines by more than an affine, and what the affine cannot take leaks
+across the lines through the texture's diagonal structure.
 
 The precision of ``c`` is the least-squares one, ``sigma0^2 (J^T J)^-1`` (``sigma0``: the residuals' standard
 deviation, grey values); it ignores the noise's spatial correlation, so callers scale it by the spread actually
@@ -64,7 +67,7 @@ def _sample(coef, x, y):
 
 def lsm_refine(image1, image2, xy1, xy2, *, jacobian=None, along=None, half_size: int = 10, max_iter: int = 20,
                tol_px: float = 1e-3, max_shift_px: float = 1.5, min_ncc: float = 0.8,
-               max_sigma_px: float = 0.1, chunk: int = 256) -> LSMResult:
+               max_sigma_px: float = 0.1, chunk: int = 256, along_degree: int = 1) -> LSMResult:
     """Least-squares matching of points ``xy1`` (image 1) started at ``xy2`` (image 2); see the module docstring.
 
     Parameters
@@ -80,6 +83,9 @@ def lsm_refine(image1, image2, xy1, xy2, *, jacobian=None, along=None, half_size
         Image 2's epipolar direction: ``A`` then changes along it only (six unknowns instead of eight).
     half_size : int
         Template of ``2 half_size + 1`` pixels square.
+    along_degree : int
+        With ``along``: 1, the displacement along the epipolar direction affine in the template's offsets; 2, a
+        quadratic (see the module docstring).
     """
     a = np.asarray(image1, np.float64)
     b = np.asarray(image2, np.float64)
@@ -98,8 +104,9 @@ def lsm_refine(image1, image2, xy1, xy2, *, jacobian=None, along=None, half_size
     start = np.asarray(xy2, float).reshape(-1, 2) + np.einsum("nij,nj->ni", J0, c1 - xy1)
     if n == 0:
         return LSMResult(c1, start, np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), np.zeros(0, bool))
+    quad = m is not None and along_degree >= 2
     out = [_refine_chunk(a, coefs, c1[s:s + chunk], start[s:s + chunk], J0[s:s + chunk],
-                         None if m is None else m[s:s + chunk], half_size, max_iter, tol_px)
+                         None if m is None else m[s:s + chunk], half_size, max_iter, tol_px, quad)
            for s in range(0, n, chunk)]
     xy, cov, ncc, s0, conv, A = (np.concatenate([o[i] for o in out]) for i in range(6))
     sig = np.sqrt(np.maximum(cov[:, 0, 0], cov[:, 1, 1]))
@@ -122,9 +129,15 @@ def _templates(a, c1, d):
     return T, usable
 
 
-def _columns(I2, gx, gy, dn, r1, m):
+def _quadratic(dn):
+    """The template's normalized offsets' second-order monomials (N, 3): x^2, x y, y^2."""
+    return np.stack([dn[:, 0] ** 2, dn[:, 0] * dn[:, 1], dn[:, 1] ** 2], axis=1)
+
+
+def _columns(I2, gx, gy, dn, r1, m, quad=False):
     """d(model) / d(unknowns) for every template pixel of every point: (n, N, 8) for a free ``A``
-    (cx, cy, A's four entries, r0, r1) or (n, N, 6) along ``m`` (cx, cy, w0, w1, r0, r1)."""
+    (cx, cy, A's four entries, r0, r1) or (n, N, 6) along ``m`` (cx, cy, w0, w1, r0, r1), (n, N, 9) with ``quad``
+    (cx, cy, w0, w1, q0, q1, q2, r0, r1)."""
     n, N = I2.shape
     ex, ey = r1[:, None] * gx, r1[:, None] * gy
     if m is None:
@@ -132,10 +145,12 @@ def _columns(I2, gx, gy, dn, r1, m):
     else:
         em = ex * m[:, 0, None] + ey * m[:, 1, None]
         cols = [ex, ey, em * dn[:, 0], em * dn[:, 1]]
+        if quad:
+            cols += [em * q for q in _quadratic(dn).T]
     return np.stack(cols + [np.ones((n, N)), I2], axis=-1)
 
 
-def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px):
+def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px, quad=False):
     n = c1.shape[0]
     off = np.arange(-h, h + 1, dtype=np.float64)
     dy, dx = np.meshgrid(off, off, indexing="ij")
@@ -144,6 +159,8 @@ def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px):
     dn = d / h  # normalized offsets: the affine's entries scaled by h
     c, An = c2.copy(), (J0 * h).copy()
     r0, r1 = np.zeros(n), np.ones(n)
+    q2 = _quadratic(dn) if quad else None
+    Q = np.zeros((n, 3))  # the quadratic's coefficients (along m, in px)
     conv = np.zeros(n, bool)
     cov = np.full((n, 2, 2), np.nan)
     ncc, s0 = np.full(n, np.nan), np.full(n, np.nan)
@@ -152,6 +169,8 @@ def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px):
         if idx.size == 0:
             break
         pos = c[idx, None, :] + dn @ An[idx].transpose(0, 2, 1)
+        if quad:
+            pos = pos + (Q[idx] @ q2.T)[..., None] * m[idx][:, None, :]
         I2, gx, gy = (_sample(k, pos[..., 0], pos[..., 1]) for k in coefs)
         bad = ~np.all(np.isfinite(I2) & np.isfinite(gx) & np.isfinite(gy), axis=1)
         bad[~bad] = np.ptp(I2[~bad], axis=1) <= 1e-9 * np.abs(I2[~bad]).max(axis=1).clip(1.0)  # no texture
@@ -160,7 +179,7 @@ def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px):
         if it == 0:  # the radiometry's start: the template's mean and spread
             r1[idx] = T[idx].std(axis=1) / np.maximum(I2.std(axis=1), 1e-12)
             r0[idx] = T[idx].mean(axis=1) - r1[idx] * I2.mean(axis=1)
-        J = _columns(I2, gx, gy, dn, r1[idx], None if m is None else m[idx])
+        J = _columns(I2, gx, gy, dn, r1[idx], None if m is None else m[idx], quad)
         model = r0[idx, None] + r1[idx, None] * I2
         r = T[idx] - model
         Jt = J.transpose(0, 2, 1)
@@ -184,6 +203,8 @@ def _refine_chunk(a, coefs, c1, c2, J0, m, h, max_iter, tol_px):
             An[go] += st[:, 2:6].reshape(-1, 2, 2)
         else:
             An[go] += m[go][:, :, None] * st[:, None, 2:4]
+            if quad:
+                Q[go] += st[:, 4:7]
         r0[go] += st[:, -2]
         r1[go] += st[:, -1]
     return c, cov, ncc, s0, conv, An / h

@@ -82,9 +82,10 @@ def _tile_heights(model1, model2, xy1, xy2, pair_range, margin_m, min_ties):
     return pair_range
 
 
-def lsm_ties(g1, g2, tile: EpipolarTile, xy1, xy2, *, half_size: int = 15):
+def lsm_ties(g1, g2, tile: EpipolarTile, xy1, xy2, *, half_size: int = 15, along_degree: int = 2):
     """Tie points of a tile refined by least-squares matching (:func:`~geoortho.stereo.lsm.lsm_refine`) on the
-    original images, the affine restricted to the tile's epipolar direction and started from its local affine
+    original images, the affine restricted to the tile's epipolar direction (and, ``along_degree=2``, a quadratic
+    displacement along it: relief that is not a plane in the template) and started from its local affine
     geometry: ``(xy1, xy2, sigma_v)`` of the points that pass the matching's tests, ``sigma_v`` the standard error of
     each point's rectified row difference (px)."""
     xy1, xy2 = np.asarray(xy1, float).reshape(-1, 2), np.asarray(xy2, float).reshape(-1, 2)
@@ -96,7 +97,7 @@ def lsm_ties(g1, g2, tile: EpipolarTile, xy1, xy2, *, half_size: int = 15):
     a0, b0 = max(0, int(xy2[:, 0].min()) - pad), max(0, int(xy2[:, 1].min()) - pad)
     a1, b1 = min(W2, int(xy2[:, 0].max()) + pad), min(H2, int(xy2[:, 1].max()) + pad)
     res = lsm_refine(g1, g2[b0:b1, a0:a1], xy1, xy2 - [a0, b0], jacobian=M @ tile.A1[:2, :2], along=M[:, 0],
-                     half_size=half_size)
+                     half_size=half_size, along_degree=along_degree)
     a = tile.A2[1, :2]
     sv = np.sqrt(np.einsum("i,nij,j->n", a, res.cov2, a))
     ok = res.ok & np.isfinite(sv)
