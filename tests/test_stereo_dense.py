@@ -99,7 +99,9 @@ def chain(scene):
     refined = refine_lk(L, R, disp.disparity)
     lon, lat, h, miss = points_from_disparity(rect, models[0], models[1], refined)
     g = grid_points(lon, lat, h, resolution_m=0.25, crs=scene.terrain.grid.crs)
-    return g, miss
+    unrefined = grid_points(*points_from_disparity(rect, models[0], models[1], disp.disparity)[:3], grid=g.grid,
+                            resolution_m=0.25)
+    return g, miss, unrefined
 
 
 def _on_grid(raster, terrain, g):
@@ -114,7 +116,7 @@ def test_dsm_of_the_synthetic_pair_against_the_truth(scene, chain):
     """On open ground (cells over 2 m from a building) the median |dh| is below half the GSD (0.1 m)."""
     from scipy.ndimage import binary_dilation
 
-    g, miss = chain
+    g, miss, _ = chain
     assert np.median(miss) < 1e-6  # rectified rows are exact epipolar lines: the rays meet
     terrain = scene.terrain
     truth = _on_grid(terrain.dsm, terrain, g)
@@ -132,7 +134,7 @@ def test_building_edges_within_one_gsd(scene, chain):
     cell for footprints grown by one cell."""
     from scipy.ndimage import binary_dilation
 
-    g, _ = chain
+    g, _, unrefined = chain
     terrain = scene.terrain
     ground = _on_grid(terrain.dtm, terrain, g)
     footprint = terrain.building_mask_on(g.grid)
@@ -143,6 +145,27 @@ def test_building_edges_within_one_gsd(scene, chain):
         cell, rel=0.05)
     edges = edge_distance(g.height, ground, footprint, cell_m=cell)
     assert edges < scene.config.gsd_m, edges
+    # the sub-pixel refinement leaves the edges where SGM put them (without keep_edges: 0.168 against 0.119 m)
+    assert edges < edge_distance(unrefined.height, ground, footprint, cell_m=cell) + 0.02
+
+
+def test_refinement_keeps_the_disparities_at_a_depth_edge():
+    """refine_lk moves the pixels of smooth windows only: at a disparity jump (and next to a hole) a pixel keeps the
+    given disparity where the refinement converges (and is dropped where it does not, as elsewhere); away from them
+    the quarter-pixel shift is found."""
+    left = _texture(seed=4)
+    right = _shifted(left, 3.25)
+    d = np.full(left.shape, 3.0, np.float32)
+    d[:, 150:] = 6.0  # a made-up jump: the pixels within 3 px of it keep their values or are dropped
+    d[80:84, 60:64] = np.nan
+    r = refine_lk(left, right, d)
+    band = r[:, 147:153]
+    assert np.all((band == d[:, 147:153]) | np.isnan(band))
+    assert np.isfinite(band[:, :3]).mean() > 0.9 and np.isnan(band[:, 3:]).mean() > 0.9  # 6 px is 2.75 px off
+    assert np.array_equal(r[77:87, 57:67], d[77:87, 57:67], equal_nan=True)
+    assert np.nanmedian(np.abs(r[20:-20, 20:140] - 3.25)) < 0.03
+    free = refine_lk(left, right, d, keep_edges=False)
+    assert not np.array_equal(free[20:-20, 147:150], d[20:-20, 147:150])
 
 
 def test_no_disparity_where_the_right_image_has_no_pixels():

@@ -373,7 +373,8 @@ def _sgm_native(a, b, okl, okr, dmin, nd, p1, p2, uniqueness, lr_max_px, paths, 
     return Disparity(disp, conf, (dmin, dmin + nd - 1))
 
 
-def refine_lk(left, right, disparity, *, window: int = 7, iterations: int = 3, max_change_px: float = 1.0):
+def refine_lk(left, right, disparity, *, window: int = 7, iterations: int = 3, max_change_px: float = 1.0,
+              keep_edges: bool = True):
     """Sub-pixel refinement of a disparity map by Lucas-Kanade along the rows (zero-mean windows).
 
     Each pixel's disparity is moved by the least-squares step ``-sum(G e) / sum(G^2)`` over a ``window`` square
@@ -381,7 +382,10 @@ def refine_lk(left, right, disparity, *, window: int = 7, iterations: int = 3, m
     window; ``G``: the resampled right image's row gradient), ``iterations`` times. The parabola of the aggregated
     costs leaves the disparities biased towards whole pixels ("pixel locking"); this removes most of it where the
     surface is smooth across the window. A pixel that moves more than ``max_change_px`` in all, or whose window has
-    no gradient, keeps NaN.
+    no gradient, keeps NaN. ``keep_edges``: a pixel whose window holds a depth discontinuity (two 4-neighbours more
+    than 1 px apart, or a pixel without a disparity next to one with) and that the refinement keeps gets its given
+    disparity back: a window over two surfaces is pulled towards the more textured one and would move the edge (the
+    foreground fattens); where the refinement drops it (moved too far: mostly mismatches) it stays dropped.
 
     Returns the refined disparity (float32, NaN kept).
     """
@@ -413,4 +417,21 @@ def refine_lk(left, right, disparity, *, window: int = 7, iterations: int = 3, m
         step = np.where(den > 1e-3, -box(Gz * e) / np.maximum(den, 1e-3), 0.0)
         d = dw + np.clip(step, -0.5, 0.5).astype(np.float32)
     bad = ~ok | ~(np.abs(d - d0) <= max_change_px)
-    return np.where(bad, np.nan, d).astype(np.float32)
+    out = np.where(bad, np.nan, d).astype(np.float32)
+    if keep_edges:
+        edge = cv2.dilate(_jumps(d0, 1.0).astype(np.uint8), np.ones(k, np.uint8)).astype(bool) & np.isfinite(out)
+        out[edge] = d0[edge]
+    return out
+
+
+def _jumps(d, step_px):
+    """Pixels with a 4-neighbour whose disparity differs by more than ``step_px``, or (with one) lacks one."""
+    ok = np.isfinite(d)
+    out = np.zeros(d.shape, bool)
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(0, -1))),
+                 ((slice(1, None), slice(None)), (slice(0, -1), slice(None)))):
+        with np.errstate(invalid="ignore"):
+            j = (ok[a] != ok[b]) | (np.abs(d[a] - d[b]) > step_px)
+        out[a] |= j
+        out[b] |= j
+    return out
