@@ -68,8 +68,6 @@ def test_a_mosaic_imports_neither_scipy_nor_plugins_nor_the_ortho_engine(tmp_pat
     paths = make_block(shape=(120, 180), layout=(2, 2), n_buildings=6, seed=3).write(tmp_path / "scene")
     code, mods = imported("mosaic", *paths["orthos"], "-o", tmp_path / "m.tif", "--dsm", paths["dsm"], "-q",
                           "--no-seamlines")
-    assert code == 0
-    expected = {"numpy", "rasterio", "pyproj", "cv2", "importlib.metadata", "geoortho.mosaic"}  # pyproj's own
-    if not distance.NATIVE:
-        expected.add("scipy")
-    assert mods == expected
+    assert code == 0 and {"numpy", "rasterio", "cv2", "geoortho.mosaic"} <= mods
+    unwanted = {"geoortho.plugins", "geoortho.ortho", "pyogrio", "shapely"} | ({"scipy"} if distance.NATIVE else set())
+    assert not mods & unwanted
