@@ -39,9 +39,9 @@ def _table(title, labels, groups):
 def residual_tables(tiles, model1, model2, span, buffer_px):
     """The held-out residuals (shift only, shift + profile) against position, height and the points' precision."""
     from geoortho.stereo.dsm import triangulate
-    from geoortho.stereo.pointing import _tile_ties, holdout_residuals
+    from geoortho.stereo.pointing import tile_ties, holdout_residuals
 
-    ties = _tile_ties(tiles)
+    ties = tile_ties(tiles)
     both = {"shift per tile": holdout_residuals(ties, len(tiles), knot_px=None, buffer_px=buffer_px),
             "shift + column profile": holdout_residuals(ties, len(tiles), span=span, buffer_px=buffer_px)}
     xy2 = np.concatenate([t.ties[1] for t in tiles if t.ties and len(t.ties[0])])

@@ -8,7 +8,7 @@ modelled as
 
 ``shift`` is s2p's per-tile pointing correction; ``g`` (optional) is a function of image 2's **column** over the
 whole pair: a pushbroom image's columns are its detector's positions, and an error of the sensors' geometry along the
-detector line (across track) is the same for every row. On the Pleiades pair a step of about 0.25 px near image 1's
+detector line (across track) is the same for every row. On the Pleiades pair a step of about 0.3 px near image 1's
 column 845, the same in every quarter of the rows, is such an error (docs/stereo.md). ``g`` is piecewise linear on
 knots every ``knot_px`` columns of image 2, fitted by weighted least squares with a second-difference penalty, its
 weighted mean zero (the shifts carry the mean); image 2's column (not image 1's) so that the correction is a warp of
@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PointingFit", "PointingTies", "fit_pointing", "holdout_residuals", "pair_pointing", "profile_at"]
+__all__ = ["PointingFit", "PointingTies", "fit_pointing", "holdout_residuals", "pair_pointing", "profile_at",
+           "tile_ties"]
 
 
 @dataclass(frozen=True)
@@ -182,7 +183,7 @@ def holdout_residuals(ties: PointingTies, n_tiles: int, *, buffer_px: float = 31
     return out, inliers
 
 
-def _tile_ties(tiles):
+def tile_ties(tiles):
     """The tiles' kept tie points as :class:`PointingTies`, ``dv`` before any pointing correction."""
     from .epipolar_tiles import apply_affine
 
@@ -262,7 +263,7 @@ def pair_pointing(tiles, *, knot_px: float | None = 16.0, smooth: float = 1.0, s
     (``holdout_shift_only_*``). Tiles without ``min_ties`` tie points are returned unchanged."""
     from dataclasses import replace
 
-    ties = _tile_ties(tiles)
+    ties = tile_ties(tiles)
     if ties is None:
         return list(tiles)
     n = len(tiles)
