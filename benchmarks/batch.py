@@ -229,6 +229,10 @@ def main():
               "changes least)")
         print(f"  ortho task time on 2 workers / on 1: {walls[2]['ortho'] / walls[1]['ortho']:.2f} (1.0 when each "
               "worker has a core of its own; above it, the workers shared the cores with other work)")
+        r = (walls[2]["ortho"] + walls[2]["mosaic"]) / (walls[1]["ortho"] + walls[1]["mosaic"])
+        print(f"  whole job = (occupancy 2 / occupancy 1) / (task time 2 / task time 1) = "
+              f"{walls[2]['occupancy'] / walls[1]['occupancy']:.2f} / {r:.2f} (an identity: the first the graph's "
+              "and the scheduler's part, the second what the two workers' sharing of the machine cost their tasks)")
         print(f"  the workers' CPU time on 2 workers / on 1: {walls[2]['worker_cpu'] / walls[1]['worker_cpu']:.2f} "
               "(the same work: above 1.0, what sharing the cores and memory cost them)")
         ov = statistics.median(scheduler_overhead() for _ in range(a.repeat))
