@@ -1,6 +1,12 @@
-"""The mosaic as Dask tasks: the seams' plan, their refinement in parts, tile blocks, the seam measures, the assembly.
+"""The mosaic as Dask tasks: the grid, the seam-grid layers in parts, the seams' plan, their refinement in parts, tile
+blocks, the seam measures, the assembly.
 
-- **seams** (one task): :func:`geoortho.mosaic.engine.plan` (balance and seams on the seam grid), saved (a pickle)
+- **grid** (one task): the orthos opened and checked once (:func:`geoortho.mosaic.inputs.open_orthos`), their
+  quality layers and the seam grid's decimation, saved for the tasks after it, which reopen the orthos lazily.
+- **layers** (:func:`layer_tasks` tasks): each reads every n-th ortho onto the seam grid
+  (:func:`geoortho.mosaic.engine.read_layers`), so that part of the plan runs in parallel.
+- **seams** (one task): :func:`geoortho.mosaic.engine.plan` from those layers (balance and seams on the seam grid),
+  saved (a pickle)
   with where every ortho lies on the mosaic grid, and, when the seam grid is decimated, the refinement blocks
   (:func:`geoortho.mosaic.refine.blocks`, ``seam_block`` pixels) that a coarse seam crosses.
 - **refine** (several tasks, stage seams): each refines its share of those blocks at full resolution
