@@ -108,24 +108,12 @@ def frame_runs(name: str, margin: int) -> dict:
 
 
 def pleiades_runs(data: Path) -> dict:
-    import rasterio
+    from stereo_satellite import load_pair
 
-    from geoortho.crs import as_crs
-    from geoortho.grid import GeoGrid
-    from geoortho.plugins import load_plugins
     from geoortho.stereo.fusion import satellite_pair_dsm
     from geoortho.stereo.satellite import common_footprint, dsm_difference, epipolar_tiles
 
-    d = data / "pleiades-reunion-pair"
-    reg = load_plugins()
-    models = [reg.open_for_image(str(d / n)) for n in ("img_01.tif", "img_02.tif")]
-    images = []
-    for n in ("img_01.tif", "img_02.tif"):
-        with rasterio.open(d / n) as src:
-            images.append(src.read(1).astype(np.float64))
-    with rasterio.open(d / "dsm_s2p.tif") as src:
-        s2p = src.read(1).astype(np.float64)
-        grid = GeoGrid(as_crs(src.crs.to_wkt()), src.transform, s2p.shape)
+    models, images, s2p, grid = load_pair(data)
     tiles = epipolar_tiles(*images, *models)
     fp = common_footprint(grid, *models, images[0].shape, images[1].shape, s2p)
     out, ref = {"scene": "pleiades", "tiles": [list(t.disparity_range) for t in tiles], "runs": []}, None

@@ -27,6 +27,27 @@ from pathlib import Path
 import numpy as np
 
 
+def load_pair(data: Path):
+    """The Pleiades pair of ``data``: its two RPC models, its two images (float64) and s2p's DSM with its grid."""
+    import rasterio
+
+    from geoortho.crs import as_crs
+    from geoortho.grid import GeoGrid
+    from geoortho.plugins import load_plugins
+
+    d = data / "pleiades-reunion-pair"
+    reg = load_plugins()
+    models = [reg.open_for_image(str(d / n)) for n in ("img_01.tif", "img_02.tif")]
+    images = []
+    for n in ("img_01.tif", "img_02.tif"):
+        with rasterio.open(d / n) as src:
+            images.append(src.read(1).astype(np.float64))
+    with rasterio.open(d / "dsm_s2p.tif") as src:
+        ref = src.read(1).astype(np.float64)
+        grid = GeoGrid(as_crs(src.crs.to_wkt()), src.transform, ref.shape)
+    return models, images, ref, grid
+
+
 def _table(title, labels, groups):
     print(title)
     for lab, r in zip(labels, groups):
@@ -96,24 +117,10 @@ def main(argv=None):
     ap.add_argument("--data", default=os.environ.get("GEOORTHO_TEST_DATA",
                                                       str(Path(__file__).resolve().parents[2] / "shared" / "data")))
     args = ap.parse_args(argv)
-    import rasterio
-
-    from geoortho.crs import as_crs
-    from geoortho.grid import GeoGrid
-    from geoortho.plugins import load_plugins
     from geoortho.stereo.satellite import (common_footprint, dsm_difference, epipolar_tiles, satellite_dsm,
                                            tiles_summary)
 
-    d = Path(args.data) / "pleiades-reunion-pair"
-    reg = load_plugins()
-    models = [reg.open_for_image(str(d / n)) for n in ("img_01.tif", "img_02.tif")]
-    images = []
-    for n in ("img_01.tif", "img_02.tif"):
-        with rasterio.open(d / n) as src:
-            images.append(src.read(1).astype(np.float64))
-    with rasterio.open(d / "dsm_s2p.tif") as src:
-        ref = src.read(1).astype(np.float64)
-        grid = GeoGrid(as_crs(src.crs.to_wkt()), src.transform, ref.shape)
+    models, images, ref, grid = load_pair(Path(args.data))
     t0, c0 = time.perf_counter(), time.process_time()
     tiles = epipolar_tiles(*images, *models, tile_px=args.tile, lsm_half_size=args.lsm_half_size)
     t1, c1 = time.perf_counter(), time.process_time()

@@ -42,7 +42,22 @@ def _run(capsys, *args):
     return exc.value.code, out.out, out.err
 
 
+def _crop_pair(d, tmp_path, col, row, width, height):
+    """The Pleiades pair cropped to image 1's window (``a.tif``) and to what image 2 sees of it at 2320 m, with 60 px
+    to spare (``b.tif``), both with their RPCs moved to the crop."""
+    from geoortho.plugins import load_plugins
+
+    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
+    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
+    lon, lat = m1.image_to_ground(np.array([col, col + width], float), np.array([row, row + height], float), 2320.0)
+    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
+    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
+    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", col, row, width, height)
+    write_rpc_crop(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+
+
 # --- pure parts --------------------------------------------------------------------------------------------------
+
 
 def test_weighted_median_against_repetition():
     from geoortho.stereo.dsm import grid_points
@@ -330,17 +345,10 @@ def test_satellite_pair_with_a_dem_takes_the_tiles_heights_from_it(data_dir, tmp
     """--dem on an RPC pair: each epipolar tile's height range is where the tile meets the DEM (s2p's DSM of the
     pair here: 2270-2376 m), widened by --dem-margin, not its tie points' range plus 20 m."""
     from conftest import need
-    from geoortho.plugins import load_plugins
 
     d = data_dir / "pleiades-reunion-pair"
     need(d / "img_01.tif")
-    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
-    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
-    lon, lat = m1.image_to_ground(np.array([384.0, 640.0]), np.array([384.0, 640.0]), 2320.0)
-    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
-    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
-    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", 384, 384, 256, 256)
-    write_rpc_crop(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    _crop_pair(d, tmp_path, 384, 384, 256, 256)
     out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
     code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
                              "EPSG:32740", "--dem", d / "dsm_s2p.tif", "--dem-vertical", "ellipsoid",
@@ -404,13 +412,7 @@ def test_satellite_pair_coarse_to_fine_inside_its_tiles(data_dir, tmp_path, caps
 
     d = data_dir / "pleiades-reunion-pair"
     need(d / "img_01.tif")
-    m1 = load_plugins().open_for_image(str(d / "img_01.tif"))
-    m2 = load_plugins().open_for_image(str(d / "img_02.tif"))
-    lon, lat = m1.image_to_ground(np.array([512.0, 896.0]), np.array([384.0, 640.0]), 2320.0)
-    x2, y2 = m2.ground_to_image(lon, lat, 2320.0)
-    c2, r2 = int(x2.min()) - 60, int(y2.min()) - 60
-    write_rpc_crop(d / "img_01.tif", tmp_path / "a.tif", 512, 384, 384, 256)
-    write_rpc_crop(d / "img_02.tif", tmp_path / "b.tif", c2, r2, int(x2.max()) + 60 - c2, int(y2.max()) + 60 - r2)
+    _crop_pair(d, tmp_path, 512, 384, 384, 256)
     out, rep = tmp_path / "dsm.tif", tmp_path / "r.json"
     code, stdout, err = _run(capsys, tmp_path / "a.tif", tmp_path / "b.tif", "-o", out, "--res", "0.5", "--crs",
                              "EPSG:32740", "--ranges", "pyramid", "--report", rep)
