@@ -13,10 +13,9 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from .errors import GeoorthoError
-from .hookspecs import hookimpl
 
 #: The API's names, each imported from its module on first use (PEP 562): ``import geoortho``, and the command line
-#: that imports it, load neither numpy, rasterio, pyproj nor the plugins until something asks for them.
+#: that imports it, load neither numpy, rasterio, pyproj, pluggy nor the plugins until something asks for them.
 _LAZY = {
     "DEM": "dem", "ConstantHeight": "dem", "open_dem": "dem",
     "Derivatives": "sensor", "Parameter": "sensor", "SensorModel": "sensor", "Status": "sensor",
@@ -24,6 +23,7 @@ _LAZY = {
     "GeoGrid": "grid",
     "load_plugins": "plugins", "open_sensor": "plugins",
     "orthorectify": "ortho",
+    "hookimpl": "hookspecs",  # pluggy (30 ms) only for a plugin's module, not for a built-in command
 }
 
 __all__ = [

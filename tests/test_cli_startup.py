@@ -11,7 +11,7 @@ import pytest
 import geoortho
 
 HEAVY = ("numpy", "rasterio", "pyproj", "scipy", "cv2", "importlib.metadata", "geoortho.plugins", "geoortho.mosaic",
-         "geoortho.ortho", "shapely", "pyogrio")
+         "geoortho.ortho", "shapely", "pyogrio", "maxflow", "pluggy")
 
 PROBE = """
 import json, sys
@@ -59,15 +59,17 @@ def test_the_package_s_names_still_resolve():
 
 def test_a_mosaic_imports_neither_scipy_nor_plugins_nor_the_ortho_engine(tmp_path):
     """The default mosaic (graph cut on a DSM, gain balance, multiband, quality measures) runs on numpy, rasterio,
-    pyproj, OpenCV and PyMaxflow: SciPy's filters come from geoortho.mosaic.filters and the C feature transform
-    (SciPy's own only without the extension), no plugin loads without --model, and the COG codec rules come without
-    the ortho engine. The seamline GeoPackage (pyogrio) is left out here with --no-seamlines."""
-    from geoortho.mosaic import distance
+    pyproj and OpenCV: SciPy's filters come from geoortho.mosaic.filters and the C feature transform (SciPy's own
+    only without the extension), the cut's moves from the C extension _cut (PyMaxflow only without it), no plugin
+    (nor pluggy) loads without --model, and the COG codec rules come without the ortho engine. The seamline
+    GeoPackage (pyogrio) is left out here with --no-seamlines."""
+    from geoortho.mosaic import distance, expansion
     from geoortho.mosaic.testscene import make_block
 
     paths = make_block(shape=(120, 180), layout=(2, 2), n_buildings=6, seed=3).write(tmp_path / "scene")
     code, mods = imported("mosaic", *paths["orthos"], "-o", tmp_path / "m.tif", "--dsm", paths["dsm"], "-q",
                           "--no-seamlines")
     assert code == 0 and {"numpy", "rasterio", "cv2", "geoortho.mosaic"} <= mods
-    unwanted = {"geoortho.plugins", "geoortho.ortho", "pyogrio", "shapely"} | ({"scipy"} if distance.NATIVE else set())
+    unwanted = {"geoortho.plugins", "geoortho.ortho", "pyogrio", "shapely", "pluggy"} \
+        | ({"scipy"} if distance.NATIVE else set()) | ({"maxflow"} if expansion.NATIVE else set())
     assert not mods & unwanted

@@ -3,10 +3,27 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 
 import click
 
 from .options import creation_options, overwrite_option, res_option, threads_option
+
+
+#: Thread-count variables of the BLAS libraries numpy may load (OpenBLAS, and OpenMP builds of it or of MKL).
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread for the mosaic, unless the user set the count: the mosaic calls no BLAS routine large
+    enough to gain from threads, and OpenBLAS starts its whole pool when numpy is imported (0.06 s of wall time
+    and 0.15 s of CPU on the 2-core machine, a tenth of a small mosaic). Only before numpy's first import (after it,
+    the variables no longer matter)."""
+    if "numpy" in sys.modules:
+        return
+    for name in BLAS_THREADS:
+        os.environ.setdefault(name, "1")
 
 
 @click.command("mosaic")
@@ -60,6 +77,7 @@ def command(registry, orthos, output, seamlines, blend, balance, dsm, seam_mode,
     of the mosaic grid, a warning says so. Memory is bounded by --max-seam-pixels (the seam grid) and --tile-size
     x --threads, not by the mosaic's size; progress (seam blocks refined, tiles rendered) goes to standard error.
     """
+    _one_blas_thread()
     from ..mosaic import MosaicConfig, mosaic  # the engine loads only to run (``--help`` does not need it)
     from ..mosaic.parallel import StderrProgress
 
