@@ -2,7 +2,9 @@
 
 ``geoortho.mosaic._ndi`` is SciPy's exact feature transform (the nearest valid pixel of every pixel, SciPy's choice
 among equidistant ones) for the mosaic, whose default path then imports no SciPy (without it: SciPy's own, imported
-when needed; ``geoortho.mosaic.distance.NATIVE``). ``geoortho.ortho._native`` is the engine's fused per-pixel loop (plain C, Python's buffer protocol only, no numpy
+when needed; ``geoortho.mosaic.distance.NATIVE``). ``geoortho.mosaic._cut`` is the seam cut's move (its graph, costs and
+Boykov-Kolmogorov minimum cut: the numpy path with PyMaxflow is the reference and the fallback,
+``geoortho.mosaic.expansion.NATIVE``). ``geoortho.ortho._native`` is the engine's fused per-pixel loop (plain C, Python's buffer protocol only, no numpy
 headers). It is optional: without a C compiler the install goes on and the engine uses its numpy path
 (``geoortho.ortho.native.AVAILABLE`` tells which one runs). ``geoortho.ortho._visibility`` is the occlusion march
 (the same arithmetic as the numba kernels, which are the fallback: ``geoortho.ortho.visibility_native.AVAILABLE``).
@@ -13,6 +15,8 @@ headers). It is optional: without a C compiler the install goes on and the engin
 from setuptools import Extension, setup
 
 setup(ext_modules=[Extension("geoortho.mosaic._ndi", ["geoortho/mosaic/_ndi.c"], optional=True,
+                             extra_compile_args=["-O3", "-ffp-contract=off"]),
+                   Extension("geoortho.mosaic._cut", ["geoortho/mosaic/_cut.c"], optional=True,
                              extra_compile_args=["-O3", "-ffp-contract=off"]),
                    Extension("geoortho.ortho._native", ["geoortho/ortho/_native.c"], optional=True,
                              extra_compile_args=["-O3", "-fno-math-errno"]),

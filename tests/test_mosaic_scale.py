@@ -104,7 +104,7 @@ def test_min_cut_agrees_with_scipy(monkeypatch):
     """Boykov-Kolmogorov (PyMaxflow) and SciPy's Dinic find cuts of the same cost on a random grid graph."""
     from geoortho.mosaic import mincut
 
-    assert mincut._maxflow is not None, "PyMaxflow is a dependency"
+    assert mincut._pymaxflow() is not None, "PyMaxflow is a dependency"
     rng = np.random.default_rng(4)
     h, w = 20, 30
     idx = np.arange(h * w).reshape(h, w)
@@ -119,7 +119,7 @@ def test_min_cut_agrees_with_scipy(monkeypatch):
         return c + k[~sink[u] & sink[v]].sum()
 
     fast = mincut.min_cut(h * w, u, v, k, delta)
-    monkeypatch.setattr(mincut, "_maxflow", None)
+    monkeypatch.setattr(mincut, "_pymaxflow", lambda: None)
     slow = mincut.min_cut(h * w, u, v, k, delta)
     assert 0 < fast.sum() < h * w
     assert abs(cost(fast) - cost(slow)) < 1e-2 * max(1.0, cost(slow)) + h * w * 1e-3

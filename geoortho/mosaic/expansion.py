@@ -10,13 +10,29 @@ a dozen graphs per pass instead of 200 small ones, most of whose time was the se
 cannot move anything and are left out. The order of the moves is the classes' (a pass over all labels still expands
 each exactly once), so the labels are not those of the label-by-label order, but an equally good local minimum (the
 energy is checked against it in the tests).
+
+Each move runs in the C extension ``geoortho.mosaic._cut`` (:func:`_solve_native`: the move's graph, its costs and
+its minimum cut in one call, the same arithmetic as :func:`_solve_move` operation by operation, and the same side of
+the minimum cut: the labels are those of the numpy path to the bit, ``tests/test_mosaic_cut.py``); the numpy path
+with PyMaxflow's max-flow is the reference, and the fallback without a C compiler at install or with
+``GEOORTHO_NATIVE=0``.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from .mincut import min_cut
+
+try:
+    from . import _cut
+except ImportError:  # pragma: no cover - built without a C compiler
+    _cut = None
+
+#: True when the moves run in ``geoortho.mosaic._cut`` rather than in numpy and PyMaxflow.
+NATIVE = _cut is not None and os.environ.get("GEOORTHO_NATIVE", "1") != "0"
 
 
 class FeatureStack:
@@ -188,14 +204,28 @@ def _expand(labels, band, alphas, stack: FeatureStack, hag, weights, scratch: _S
     amap, node = scratch.alpha, scratch.node
     amap[ar, ac] = la
     node[ar, ac] = np.arange(n_act)
+    native = NATIVE and labels.dtype == np.int32 and labels.flags.c_contiguous and (
+        hag is None or (hag.dtype == np.float32 and hag.flags.c_contiguous and hag.shape == labels.shape))
     try:
-        return _solve_move(labels, ar, ac, la, amap, node, stack, hag, weights)
+        return (_solve_native if native else _solve_move)(labels, ar, ac, la, amap, node, stack, hag, weights)
     finally:
         amap[ar, ac] = -1
         node[ar, ac] = -1
 
 
+def _solve_native(labels, ar, ac, la, amap, node, stack, hag, weights):
+    """:func:`_solve_move` in C (labels int32 and heights above ground float32, C-ordered, as the cut makes them)."""
+    w = weights
+    return _cut.solve_move(labels.shape[0], labels.shape[1], stack.features.shape[1], labels,
+                           np.ascontiguousarray(ar, np.int64), np.ascontiguousarray(ac, np.int64),
+                           np.ascontiguousarray(la, np.int32), amap, node, stack.features, stack.valid,
+                           stack.nadir_cost, stack.lut, stack.ro, stack.co, stack.h, stack.w, stack.base, hag,
+                           float(w.radiometric), float(w.length), float(w.height), float(w.height_saturation_m),
+                           float(w.nadir))
+
+
 def _solve_move(labels, ar, ac, la, amap, node, stack, hag, weights):
+    """One move's graph, built by numpy passes over its edges, cut by :func:`.mincut.min_cut`: the reference."""
     n_act = ar.size
     lp = labels[ar, ac]
     delta = weights.nadir * (stack.nadir(la, ar, ac) - stack.nadir(lp, ar, ac))

@@ -6,12 +6,9 @@ seam corridors' graphs) when it is installed, else :func:`scipy.sparse.csgraph.m
 
 from __future__ import annotations
 
-import numpy as np
+import functools
 
-try:
-    import maxflow as _maxflow
-except ImportError:  # pragma: no cover - a dependency; SciPy is the fallback
-    _maxflow = None
+import numpy as np
 
 _SCALE = 1000.0  # integer capacities: cost units per 1.0 of seam cost
 _CAP_MAX = 2**24
@@ -26,6 +23,7 @@ def min_cut(n: int, u, v, k, delta) -> np.ndarray:
     """
     k = np.clip(np.round(k * _SCALE), 0, _CAP_MAX)
     d = np.clip(np.round(delta * _SCALE), -_CAP_MAX, _CAP_MAX)
+    _maxflow = _pymaxflow()
     if _maxflow is not None:
         g = _maxflow.Graph[float](n, max(1, u.size))
         nodes = g.add_nodes(n)
@@ -36,6 +34,17 @@ def min_cut(n: int, u, v, k, delta) -> np.ndarray:
         g.maxflow()
         return g.get_grid_segments(nodes).astype(bool)
     return _scipy_cut(n, u, v, k, d)
+
+
+@functools.lru_cache(maxsize=1)
+def _pymaxflow():
+    """PyMaxflow, imported on first use (0.07 s of CPU; the C moves of ``expansion._solve_native`` need it not), or
+    None when it is not installed."""
+    try:
+        import maxflow
+    except ImportError:  # pragma: no cover - a dependency; SciPy is the fallback
+        return None
+    return maxflow
 
 
 def _scipy_cut(n, u, v, k, d):

@@ -209,6 +209,21 @@ def compute_features(layers: list[Layer], scale: float | None = None) -> float:
     return scale
 
 
+def mean2x2(a: np.ndarray) -> np.ndarray:
+    """Means of the 2 x 2 blocks of the last two axes (both even) of a C-ordered float32 array: numpy's
+    ``a.reshape(..., H2, 2, W2, 2).mean(axis=(-3, -1))`` to the bit, five times faster. numpy's sum is
+    ``(a + b) + (c + d)`` (each row's pair first), or ``((a + b) + c) + d`` when the blocks form one column (its
+    iterator then joins the axes), and its division is in float64 (``tests/test_mosaic_cut.py``)."""
+    a00, a01, a10, a11 = a[..., 0::2, 0::2], a[..., 0::2, 1::2], a[..., 1::2, 0::2], a[..., 1::2, 1::2]
+    s = a00 + a01
+    if a.shape[-1] == 2:
+        s += a10
+        s += a11
+    else:
+        s += a10 + a11
+    return np.true_divide(s, np.intp(4), out=s, casting="unsafe")
+
+
 def _half_layer(ly: Layer) -> Layer:
     """A layer on the grid twice as coarse: 2 x 2 means of features and nadir, valid where all four are."""
     pr, pc = ly.row_off % 2, ly.col_off % 2
@@ -221,12 +236,12 @@ def _half_layer(ly: Layer) -> Layer:
     feat[:, pr:pr + h, pc:pc + w] = ly.features
     nadir = np.full((2 * H2, 2 * W2), np.inf, np.float32)
     nadir[pr:pr + h, pc:pc + w] = ly.nadir
-    vc = valid.reshape(H2, 2, W2, 2).all(axis=(1, 3))
-    fc = feat.reshape(k, H2, 2, W2, 2).mean(axis=(2, 4))
+    vc = valid[0::2, 0::2] & valid[0::2, 1::2] & valid[1::2, 0::2] & valid[1::2, 1::2]
+    fc = mean2x2(feat)
     with np.errstate(invalid="ignore"):
-        nc = nadir.reshape(H2, 2, W2, 2).mean(axis=(1, 3))
+        nc = mean2x2(nadir)
     nc[~vc] = np.inf
-    return Layer(ly.index, ly.row_off // 2, ly.col_off // 2, fc, vc, nc.astype(np.float32), fc)
+    return Layer(ly.index, ly.row_off // 2, ly.col_off // 2, fc, vc, nc, fc)
 
 
 def _half_max(a: np.ndarray) -> np.ndarray:
