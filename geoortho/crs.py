@@ -2,22 +2,94 @@
 
 Every transformer is built with ``always_xy=True``: longitude (or easting) first, whatever the CRS's axis order.
 Transformers are cached, since building one costs far more than using it.
+
+pyproj itself (0.1-0.2 s of CPU to import, as much as rasterio) loads on first use: a command that only carries the
+CRS of its input rasters to its outputs (``geoortho mosaic``) holds them as :class:`RasterCRS` and never loads it.
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyproj
-from pyproj.database import query_utm_crs_info
 
 from .errors import CRSError
 
+if TYPE_CHECKING:
+    import pyproj
+
+
+class RasterCRS:
+    """A raster's CRS held as the WKT GDAL gives (``rasterio``'s ``CRS.to_wkt()``), standing in for the pyproj CRS
+    :func:`as_crs` makes of it: equal to another of the same WKT without pyproj, and that very pyproj CRS
+    (``pyproj.CRS.from_wkt(wkt)``, built on first need) for everything else: equality with other CRSs, names,
+    axes, authorities, ``to_wkt(version=...)``. ``to_wkt()`` without arguments gives the raster's own WKT, which
+    GDAL reads back as the same CRS. Pickles as its WKT."""
+
+    __slots__ = ("_wkt", "_crs")
+
+    def __init__(self, wkt: str):
+        self._wkt = str(wkt)
+        self._crs = None
+
+    @property
+    def pyproj(self) -> "pyproj.CRS":
+        """The pyproj CRS (imports pyproj)."""
+        if self._crs is None:
+            self._crs = _from_wkt(self._wkt)
+        return self._crs
+
+    def to_wkt(self, *args, **kwargs) -> str:
+        return self._wkt if not args and not kwargs else self.pyproj.to_wkt(*args, **kwargs)
+
+    def __eq__(self, other):
+        if isinstance(other, RasterCRS):
+            return other._wkt == self._wkt or self.pyproj == other.pyproj
+        return self.pyproj == other
+
+    def __hash__(self):
+        return hash(self.pyproj)
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name in RasterCRS.__slots__:  # copy/pickle probes, a half-built object
+            raise AttributeError(name)
+        return getattr(self.pyproj, name)
+
+    def __reduce__(self):
+        return (RasterCRS, (self._wkt,))
+
+    def __repr__(self):
+        return repr(self.pyproj)
+
+    def __str__(self):
+        return str(self.pyproj)
+
+
+def raster_crs(crs) -> RasterCRS:
+    """The CRS of a raster (a rasterio CRS, or anything with ``to_wkt()``) as a :class:`RasterCRS`."""
+    if crs is None:
+        raise CRSError("CRS: no CRS given")
+    return crs if isinstance(crs, RasterCRS) else RasterCRS(crs.to_wkt())
+
+
+def _from_wkt(wkt: str, what: str = "CRS"):
+    import pyproj
+
+    try:
+        return pyproj.CRS.from_wkt(wkt)
+    except pyproj.exceptions.CRSError as exc:
+        raise CRSError(f"{what}: not a valid CRS: {wkt[:80]!r} ({exc})") from None
+
 
 def as_crs(value, *, what: str = "CRS") -> pyproj.CRS:
-    """A pyproj CRS from a CRS, an EPSG code, a string ("EPSG:32740", WKT, PROJ) or a rasterio CRS."""
+    """A pyproj CRS from a CRS, an EPSG code, a string ("EPSG:32740", WKT, PROJ) or a rasterio CRS (a
+    :class:`RasterCRS` is returned as it is: it behaves as its pyproj CRS)."""
+    if isinstance(value, RasterCRS):
+        return value
+    import pyproj
+
     if isinstance(value, pyproj.CRS):
         return value
     if value is None:
@@ -34,6 +106,8 @@ def as_crs(value, *, what: str = "CRS") -> pyproj.CRS:
 
 @lru_cache(maxsize=256)
 def _transformer(src_wkt: str, dst_wkt: str) -> pyproj.Transformer:
+    import pyproj
+
     return pyproj.Transformer.from_crs(
         pyproj.CRS.from_wkt(src_wkt), pyproj.CRS.from_wkt(dst_wkt), always_xy=True
     )
@@ -80,6 +154,8 @@ UTM_EXCEPTIONS = (
 def _utm_areas() -> tuple:
     """The WGS 84 / UTM CRSs of the PROJ database as (west, south, east, north, EPSG code) rows (one query, about
     0.25 s, once per process)."""
+    from pyproj.database import query_utm_crs_info
+
     rows = [(*info.area_of_use.bounds, int(info.code)) for info in query_utm_crs_info(datum_name="WGS 84")
             if info.area_of_use is not None and info.auth_name == "EPSG"]
     return tuple(sorted(rows, key=lambda r: r[4]))
@@ -108,6 +184,8 @@ def utm_zone(lon_deg: float, lat_deg: float) -> int:
 
 def utm_crs(lon_deg: float, lat_deg: float) -> pyproj.CRS:
     """The WGS 84 / UTM CRS (EPSG:326zz north, 327zz south) of the zone containing a point."""
+    import pyproj
+
     return pyproj.CRS.from_epsg(_utm_epsg(lon_deg, lat_deg))
 
 

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyproj
 from affine import Affine
 
 from .crs import as_crs
 from .errors import ConfigError
+
+if TYPE_CHECKING:
+    import pyproj  # annotations only: pyproj loads when a CRS is used (geoortho.crs)
 
 #: Largest output grid, in pixels, made without ``allow_large`` (``--allow-large``): 2^31, the most a signed 32-bit
 #: index reaches; above it a mistaken resolution (metres taken as degrees, a typo) would run for hours or fill a disk.

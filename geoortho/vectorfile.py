@@ -14,13 +14,16 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pyproj
 
 from .atomic import atomic_output, ordinary_mode
 from .crs import as_crs
 from .errors import CRSError, InputFileError
+
+if TYPE_CHECKING:
+    import pyproj  # annotations only: pyproj loads when a CRS is used (geoortho.crs)
 
 # pyogrio (about 0.5 s to import, most of it looking for pandas) and shapely load on first use, so that commands
 # which write no vector file start fast.

@@ -26,7 +26,7 @@ from rasterio.enums import Resampling
 from rasterio.warp import reproject, transform_bounds
 from rasterio.windows import Window
 
-from ..crs import as_crs
+from ..crs import as_crs, raster_crs
 from ..errors import ConfigError, GeoorthoWarning, InputFileError
 from ..grid import GeoGrid, check_size
 from ..raster import open_ungeoreferenced
@@ -316,7 +316,7 @@ def _grid_of(ds, path) -> tuple:
     t = ds.transform
     if t.b != 0 or t.d != 0 or t.e >= 0:
         raise InputFileError(f"is not north up (transform {tuple(t)[:6]})", path=path, field="transform")
-    return as_crs(ds.crs), t
+    return raster_crs(ds.crs), t  # pyproj only if the CRSs differ or a CRS is asked more than its WKT
 
 
 def open_orthos(paths, *, crs=None, resolution=None, allow_large: bool = False) -> OrthoSet:

@@ -12,7 +12,6 @@ Heights are metres above the model's ellipsoid; the grid's ``(x, y)`` are in its
 from __future__ import annotations
 
 import numpy as np
-import pyproj
 
 from ..crs import transform_xy
 from ..grid import GeoGrid
@@ -43,6 +42,8 @@ def view_angle_deg(model, grid: GeoGrid, *, height_m=None, step_px: int = 16) ->
     c = np.unique(np.r_[np.arange(0, cols, step_px), cols - 1])
     rr, cc = np.meshgrid(r, c, indexing="ij")
     x, y = grid.xy(rr, cc)
+    import pyproj  # with sensor models only: the default mosaic imports no pyproj
+
     geo = pyproj.CRS.from_epsg(4326)
     lon, lat = transform_xy(grid.crs, geo, x, y)
     if height_m is None:
