@@ -1,4 +1,5 @@
-"""Seamline polygons: one (multi)polygon per source image, in a GeoPackage layer (through :mod:`geoortho.vectorfile`).
+"""Seamline polygons: one (multi)polygon per source image, in a GeoPackage layer (written by :mod:`.gpkg`, read
+through :mod:`geoortho.vectorfile`).
 
 The layer is ``seamlines`` with the fields ``source_index`` and ``source_path`` and MultiPolygon geometries in the
 mosaic CRS's ``(x, y)``. Reading accepts what a user's GIS writes back after editing: any vector file GDAL reads, a
@@ -14,8 +15,9 @@ import numpy as np
 import rasterio.features
 from affine import Affine
 
+from ..atomic import atomic_output, ordinary_mode
 from ..errors import InputFileError
-from ..vectorfile import list_layers, read_layer, write_layer
+from ..vectorfile import list_layers, read_layer
 
 TABLE = "seamlines"
 
@@ -47,12 +49,6 @@ def labels_from_polygons(polygons: dict, shape, transform: Affine) -> np.ndarray
 # --- GeoPackage files ----------------------------------------------------------------------------------------------
 
 
-def _multipolygon(polys):
-    import shapely
-
-    return shapely.MultiPolygon([shapely.Polygon(p[0], p[1:]) for p in polys])
-
-
 def write_seamlines(path, polygons: dict, crs, source_paths) -> None:
     """Write ``label -> list of polygons`` to a GeoPackage, atomically (temporary file, then rename).
 
@@ -61,16 +57,21 @@ def write_seamlines(path, polygons: dict, crs, source_paths) -> None:
     path : path-like
     polygons : dict
         From :func:`polygons_from_labels`; coordinates in ``crs``.
-    crs : pyproj.CRS
+    crs : pyproj.CRS or geoortho.crs.RasterCRS
     source_paths : sequence of str
         Source file of each label.
+
+    Written by :mod:`.gpkg` (sqlite3: what GDAL's GPKG driver writes, without pyogrio, shapely and pyproj).
     """
+    from .gpkg import write_polygons
+
     labels = sorted(polygons)
-    write_layer(path, TABLE, [_multipolygon(polygons[k]) for k in labels],
-                {"source_index": np.array(labels, dtype=np.int64),
-                 "source_path": np.array([str(source_paths[k]) for k in labels], dtype=object)},
-                crs, geometry_type="MultiPolygon",
-                description="mosaic seamlines: the area each source image supplies")
+    fields = {"source_index": np.array(labels, dtype=np.int64),
+              "source_path": np.array([str(source_paths[k]) for k in labels], dtype=object)}
+    # SQLite creates files 0644 whatever the umask; the output gets an ordinary file's permissions
+    with atomic_output(path, suffix=".gpkg", mode=ordinary_mode(), mkdir=False) as tmp:
+        write_polygons(tmp, TABLE, [polygons[k] for k in labels], fields, crs,
+                       description="mosaic seamlines: the area each source image supplies")
 
 
 def read_seamlines(path, source_paths, crs=None) -> dict:
