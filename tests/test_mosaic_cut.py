@@ -156,3 +156,25 @@ def test_mean2x2_is_numpy_s_block_mean():
         with np.errstate(invalid="ignore"):
             got = seams.mean2x2(a)
         assert got.dtype == want.dtype and np.array_equal(got, want, equal_nan=True), shape
+
+
+def test_footprint_centre_and_float32_opening_give_the_same_values():
+    rng = np.random.default_rng(6)
+    for trial in range(20):
+        valid = rng.random((int(rng.integers(1, 60)), int(rng.integers(1, 80)))) < rng.uniform(0.05, 1.0)
+        got = seams.footprint_nadir_cost(valid)
+        rr, cc = np.nonzero(valid)
+        if rr.size == 0:
+            assert np.isinf(got).all()
+            continue
+        r0, c0 = rr.mean() + 0.5, cc.mean() + 0.5
+        radius = max(1.0, np.sqrt(rr.size / np.pi))
+        r = (np.arange(valid.shape[0], dtype=np.float32) + 0.5 - r0)[:, None]
+        c = (np.arange(valid.shape[1], dtype=np.float32) + 0.5 - c0)[None, :]
+        assert np.array_equal(got, (np.sqrt(r * r + c * c) / radius).astype(np.float32))
+    dsm = rng.normal(100, 5, (90, 130)).astype(np.float32)
+    dsm[10:30, 20:50] += 8
+    dsm[rng.random(dsm.shape) < 0.05] = np.nan
+    for window in (9, 40):
+        assert np.array_equal(seams.height_above_ground(dsm, window),
+                              seams.height_above_ground(dsm.astype(np.float64), window))

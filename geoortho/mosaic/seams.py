@@ -100,12 +100,17 @@ class SeamWeights:
 
 def footprint_nadir_cost(valid: np.ndarray) -> np.ndarray:
     """Distance of each pixel to the centroid of ``valid``, divided by the radius of a disc of the same area."""
-    rr, cc = np.nonzero(valid)
     out = np.full(valid.shape, np.inf, np.float32)
-    if rr.size == 0:
+    rows = np.count_nonzero(valid, axis=1)
+    n = int(rows.sum())
+    if n == 0:
         return out
-    r0, c0 = rr.mean() + 0.5, cc.mean() + 0.5
-    radius = max(1.0, np.sqrt(rr.size / np.pi))
+    # the mean row and column of the valid pixels: integer sums, exact, so the same floats as np.nonzero's means
+    cols = np.count_nonzero(valid, axis=0)
+    # (numpy float64 scalars, as the means were: the distances below are float64)
+    r0 = np.float64(np.dot(np.arange(rows.size, dtype=np.int64), rows.astype(np.int64))) / n + 0.5
+    c0 = np.float64(np.dot(np.arange(cols.size, dtype=np.int64), cols.astype(np.int64))) / n + 0.5
+    radius = max(1.0, np.sqrt(n / np.pi))
     r = (np.arange(valid.shape[0], dtype=np.float32) + 0.5 - r0)[:, None]
     c = (np.arange(valid.shape[1], dtype=np.float32) + 0.5 - c0)[None, :]
     out[...] = np.sqrt(r * r + c * c) / radius
@@ -174,6 +179,7 @@ def height_above_ground(dsm: np.ndarray, ground_window_px: int) -> np.ndarray:
     ndarray, float32
         Metres above the estimated ground, >= 0; 0 in holes.
     """
+    source_dtype = np.asarray(dsm).dtype
     dsm = np.asarray(dsm, np.float64)
     holes = ~np.isfinite(dsm)
     if holes.all():
@@ -183,7 +189,10 @@ def height_above_ground(dsm: np.ndarray, ground_window_px: int) -> np.ndarray:
         idx = nearest_indices(holes)
         filled = dsm[tuple(idx)]
     size = max(3, int(ground_window_px) | 1)
-    ground = filters.maximum_filter(filters.minimum_filter(filled, size), size)
+    # the opening selects values: heights that are float32 (read_dsm's) open in float32, OpenCV's fast path (5x),
+    # to the same values
+    src = filled.astype(np.float32) if source_dtype == np.float32 else filled
+    ground = filters.maximum_filter(filters.minimum_filter(src, size), size).astype(np.float64)
     ground = filters.uniform_filter(ground, max(3, size // 4))
     hag = np.clip(filled - ground, 0, None)
     hag[holes] = 0
