@@ -76,6 +76,7 @@ def command(registry, orthos, output, seamlines, blend, balance, dsm, seam_mode,
     Each ORTHO must overlap at least one other, and be given once; when their footprints cover less than a quarter
     of the mosaic grid, a warning says so. Memory is bounded by --max-seam-pixels (the seam grid) and --tile-size
     x --threads, not by the mosaic's size; progress (seam blocks refined, tiles rendered) goes to standard error.
+    BLAS runs on one thread (OPENBLAS_NUM_THREADS and OMP_NUM_THREADS are 1 unless set).
     """
     _one_blas_thread()
     from ..mosaic import MosaicConfig, mosaic  # the engine loads only to run (``--help`` does not need it)

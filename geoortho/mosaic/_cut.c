@@ -40,155 +40,174 @@ typedef int64_t i64;
 #define TERMINAL (-2) /* parent "arc" of a node joined to its terminal directly */
 #define ORPHAN (-3)
 
+/* Capacities fit 32 bits: an edge's two residuals add up to its capacity (at most CAP_LIMIT), and a terminal's
+ * residual only shrinks. */
+#define CAP_LIMIT (1 << 30)
+
+typedef int32_t idx;
+
 typedef struct {
-    i64 n, m;
-    i64 *first;   /* first arc out of each node */
-    i64 *next;    /* next arc out of the same tail */
-    i64 *head;
-    i64 *rcap;    /* residual capacity of arc a; a ^ 1 is its reverse */
-    i64 *tr;      /* terminal residual: > 0 from the source, < 0 to the sink */
-    i64 *parent;  /* arc from the node to its parent, TERMINAL, ORPHAN or NONE (free) */
-    uint8_t *is_sink;
-    i64 *ts, *dist;
-    i64 *queue;   /* active nodes, a FIFO ring of capacity n + 1 */
-    uint8_t *in_queue;
-    i64 qhead, qtail;
-    i64 *orphans; /* orphan stack, capacity n */
-    i64 norphans;
+    idx first;    /* first arc out of the node */
+    idx parent;   /* arc from the node to its parent, TERMINAL, ORPHAN or NONE (free) */
+    int32_t tr;   /* terminal residual: > 0 from the source, < 0 to the sink */
+    int32_t dist; /* distance to the terminal, valid at time ts */
+    i64 ts;
+    uint8_t is_sink, in_queue;
+} Node;
+
+typedef struct {
+    idx head, next; /* the arc's head; the next arc out of the same tail. Arc a ^ 1 is its reverse. */
+    int32_t rcap;   /* residual capacity */
+} Arc;
+
+typedef struct {
+    idx n;
+    Node *nodes;
+    Arc *arcs;
+    idx *queue;   /* active nodes, a FIFO ring of capacity n + 1 */
+    idx qhead, qtail;
+    idx *orphans; /* orphan stack, capacity n */
+    idx norphans;
     i64 time;
 } Graph;
 
-static void q_push(Graph *g, i64 i)
+static inline void q_push(Graph *g, idx i)
 {
-    if (g->in_queue[i])
+    if (g->nodes[i].in_queue)
         return;
-    g->in_queue[i] = 1;
+    g->nodes[i].in_queue = 1;
     g->queue[g->qtail] = i;
-    g->qtail = (g->qtail + 1) % (g->n + 1);
+    g->qtail = g->qtail == g->n ? 0 : g->qtail + 1;
 }
 
-static i64 q_pop(Graph *g)
+static idx q_pop(Graph *g)
 {
     while (g->qhead != g->qtail) {
-        i64 i = g->queue[g->qhead];
-        g->qhead = (g->qhead + 1) % (g->n + 1);
-        g->in_queue[i] = 0;
-        if (g->parent[i] != NONE)
+        idx i = g->queue[g->qhead];
+        g->qhead = g->qhead == g->n ? 0 : g->qhead + 1;
+        g->nodes[i].in_queue = 0;
+        if (g->nodes[i].parent != NONE)
             return i;
     }
     return NONE;
 }
 
-static void orphan(Graph *g, i64 i)
+static inline void orphan(Graph *g, idx i)
 {
-    g->parent[i] = ORPHAN;
+    g->nodes[i].parent = ORPHAN;
     g->orphans[g->norphans++] = i;
 }
 
-/* Residual capacity of arc a in the direction of the tree's flow: from the parent towards the child for the source
- * tree (the reverse arc's residual, a being child -> parent), from the child towards the parent for the sink tree. */
-static inline i64 tree_cap(const Graph *g, i64 a, int sink)
+/* Residual capacity of arc a (child -> parent) in the direction of the tree's flow: from the parent to the child
+ * for the source tree (the reverse arc), from the child to the parent for the sink tree. */
+static inline int32_t tree_cap(const Graph *g, idx a, int sink)
 {
-    return sink ? g->rcap[a] : g->rcap[a ^ 1];
+    return sink ? g->arcs[a].rcap : g->arcs[a ^ 1].rcap;
 }
 
 /* The distance of node j to its tree's terminal through valid parents, or -1 when its chain ends at an orphan
  * (or a free node); marks the chain with the current time (the paper's TS/DIST heuristic). */
-static i64 origin_distance(Graph *g, i64 j)
+static int32_t origin_distance(Graph *g, idx j)
 {
-    i64 d = 0, k = j;
+    Node *nd = g->nodes;
+    int32_t d = 0;
+    idx k = j;
     for (;;) {
-        if (g->ts[k] == g->time) {
-            d += g->dist[k];
+        if (nd[k].ts == g->time) {
+            d += nd[k].dist;
             break;
         }
-        i64 a = g->parent[k];
+        idx a = nd[k].parent;
         d++;
         if (a == TERMINAL) {
-            g->ts[k] = g->time;
-            g->dist[k] = 1;
+            nd[k].ts = g->time;
+            nd[k].dist = 1;
             break;
         }
         if (a < 0)
             return -1;
-        k = g->head[a];
+        k = g->arcs[a].head;
     }
-    for (k = j; g->ts[k] != g->time; k = g->head[g->parent[k]]) {
-        g->ts[k] = g->time;
-        g->dist[k] = d--;
+    int32_t out = d;
+    for (k = j; nd[k].ts != g->time; k = g->arcs[nd[k].parent].head) {
+        nd[k].ts = g->time;
+        nd[k].dist = d--;
     }
-    return 0;
+    return out;
 }
 
-static void adopt(Graph *g, i64 i)
+static void adopt(Graph *g, idx i)
 {
-    int sink = g->is_sink[i];
-    i64 best = NONE, best_d = INT64_MAX;
-    for (i64 a = g->first[i]; a != NONE; a = g->next[a]) {
-        i64 j = g->head[a];
+    Node *nd = g->nodes;
+    int sink = nd[i].is_sink;
+    idx best = NONE;
+    int32_t best_d = INT32_MAX;
+    for (idx a = nd[i].first; a != NONE; a = g->arcs[a].next) {
+        idx j = g->arcs[a].head;
         /* j may become i's parent when j is in i's tree and the arc between them carries the tree's flow */
-        if (g->parent[j] == NONE || g->is_sink[j] != sink || !tree_cap(g, a, sink))
+        if (nd[j].parent == NONE || nd[j].is_sink != sink || !tree_cap(g, a, sink))
             continue;
-        if (origin_distance(g, j) < 0)
-            continue;
-        if (g->dist[j] < best_d) {
-            best_d = g->dist[j];
+        int32_t d = origin_distance(g, j);
+        if (d >= 0 && d < best_d) {
+            best_d = d;
             best = a;
         }
     }
     if (best != NONE) {
-        g->parent[i] = best;
-        g->ts[i] = g->time;
-        g->dist[i] = best_d + 1;
+        nd[i].parent = best;
+        nd[i].ts = g->time;
+        nd[i].dist = best_d + 1;
         return;
     }
     /* no parent: i becomes free; its children are orphans, and neighbours that could take it back are active */
-    g->parent[i] = NONE;
-    for (i64 a = g->first[i]; a != NONE; a = g->next[a]) {
-        i64 j = g->head[a];
-        if (g->parent[j] == NONE || g->is_sink[j] != sink)
+    nd[i].parent = NONE;
+    for (idx a = nd[i].first; a != NONE; a = g->arcs[a].next) {
+        idx j = g->arcs[a].head;
+        if (nd[j].parent == NONE || nd[j].is_sink != sink)
             continue;
         if (tree_cap(g, a, sink))
             q_push(g, j);
-        if (g->parent[j] == (a ^ 1))
+        if (nd[j].parent == (a ^ 1))
             orphan(g, j);
     }
 }
 
 /* Push the bottleneck along source ... s_end -> arc mid -> t_end ... sink, then adopt the orphans. */
-static void augment(Graph *g, i64 mid)
+static void augment(Graph *g, idx mid)
 {
-    i64 s_end = g->head[mid ^ 1], t_end = g->head[mid];
-    i64 b = g->rcap[mid], k, a;
-    for (k = s_end; (a = g->parent[k]) != TERMINAL; k = g->head[a])
-        if (g->rcap[a ^ 1] < b)
-            b = g->rcap[a ^ 1];
-    if (g->tr[k] < b)
-        b = g->tr[k];
-    for (k = t_end; (a = g->parent[k]) != TERMINAL; k = g->head[a])
-        if (g->rcap[a] < b)
-            b = g->rcap[a];
-    if (-g->tr[k] < b)
-        b = -g->tr[k];
-    g->rcap[mid] -= b;
-    g->rcap[mid ^ 1] += b;
-    for (k = s_end; (a = g->parent[k]) != TERMINAL; k = g->head[a]) {
-        g->rcap[a] += b;
-        g->rcap[a ^ 1] -= b;
-        if (!g->rcap[a ^ 1])
+    Node *nd = g->nodes;
+    Arc *ar = g->arcs;
+    idx s_end = ar[mid ^ 1].head, t_end = ar[mid].head, k, a;
+    int32_t b = ar[mid].rcap;
+    for (k = s_end; (a = nd[k].parent) != TERMINAL; k = ar[a].head)
+        if (ar[a ^ 1].rcap < b)
+            b = ar[a ^ 1].rcap;
+    if (nd[k].tr < b)
+        b = nd[k].tr;
+    for (k = t_end; (a = nd[k].parent) != TERMINAL; k = ar[a].head)
+        if (ar[a].rcap < b)
+            b = ar[a].rcap;
+    if (-nd[k].tr < b)
+        b = -nd[k].tr;
+    ar[mid].rcap -= b;
+    ar[mid ^ 1].rcap += b;
+    for (k = s_end; (a = nd[k].parent) != TERMINAL; k = ar[a].head) {
+        ar[a].rcap += b;
+        ar[a ^ 1].rcap -= b;
+        if (!ar[a ^ 1].rcap)
             orphan(g, k);
     }
-    g->tr[k] -= b;
-    if (!g->tr[k])
+    nd[k].tr -= b;
+    if (!nd[k].tr)
         orphan(g, k);
-    for (k = t_end; (a = g->parent[k]) != TERMINAL; k = g->head[a]) {
-        g->rcap[a ^ 1] += b;
-        g->rcap[a] -= b;
-        if (!g->rcap[a])
+    for (k = t_end; (a = nd[k].parent) != TERMINAL; k = ar[a].head) {
+        ar[a ^ 1].rcap += b;
+        ar[a].rcap -= b;
+        if (!ar[a].rcap)
             orphan(g, k);
     }
-    g->tr[k] += b;
-    if (!g->tr[k])
+    nd[k].tr += b;
+    if (!nd[k].tr)
         orphan(g, k);
     g->time++;
     while (g->norphans)
@@ -197,43 +216,44 @@ static void augment(Graph *g, i64 mid)
 
 static void grow_and_augment(Graph *g)
 {
-    i64 i;
-    for (i = 0; i < g->n; i++) {
-        g->parent[i] = NONE;
-        if (g->tr[i]) {
-            g->parent[i] = TERMINAL;
-            g->is_sink[i] = g->tr[i] < 0;
-            g->ts[i] = 0;
-            g->dist[i] = 1;
+    Node *nd = g->nodes;
+    Arc *ar = g->arcs;
+    for (idx i = 0; i < g->n; i++) {
+        nd[i].parent = NONE;
+        if (nd[i].tr) {
+            nd[i].parent = TERMINAL;
+            nd[i].is_sink = nd[i].tr < 0;
+            nd[i].ts = 0;
+            nd[i].dist = 1;
             q_push(g, i);
         }
     }
-    i64 cur = NONE;
+    idx cur = NONE;
     for (;;) {
-        if (cur == NONE || g->parent[cur] == NONE)
+        if (cur == NONE || nd[cur].parent == NONE)
             cur = q_pop(g);
         if (cur == NONE)
             break;
-        int sink = g->is_sink[cur];
-        i64 mid = NONE;
-        for (i64 a = g->first[cur]; a != NONE; a = g->next[a]) {
+        int sink = nd[cur].is_sink;
+        idx mid = NONE;
+        for (idx a = nd[cur].first; a != NONE; a = ar[a].next) {
             /* room outwards: cur -> j for the source tree, j -> cur for the sink tree */
-            if (!(sink ? g->rcap[a ^ 1] : g->rcap[a]))
+            if (!(sink ? ar[a ^ 1].rcap : ar[a].rcap))
                 continue;
-            i64 j = g->head[a];
-            if (g->parent[j] == NONE) {
-                g->is_sink[j] = (uint8_t)sink;
-                g->parent[j] = a ^ 1;
-                g->ts[j] = g->ts[cur];
-                g->dist[j] = g->dist[cur] + 1;
+            idx j = ar[a].head;
+            if (nd[j].parent == NONE) {
+                nd[j].is_sink = (uint8_t)sink;
+                nd[j].parent = a ^ 1;
+                nd[j].ts = nd[cur].ts;
+                nd[j].dist = nd[cur].dist + 1;
                 q_push(g, j);
-            } else if (g->is_sink[j] != sink) {
+            } else if (nd[j].is_sink != sink) {
                 mid = sink ? (a ^ 1) : a; /* the arc from the source tree's end to the sink tree's */
                 break;
-            } else if (g->ts[j] <= g->ts[cur] && g->dist[j] > g->dist[cur]) {
-                g->parent[j] = a ^ 1; /* a shorter way to the terminal */
-                g->ts[j] = g->ts[cur];
-                g->dist[j] = g->dist[cur] + 1;
+            } else if (nd[j].ts <= nd[cur].ts && nd[j].dist > nd[cur].dist) {
+                nd[j].parent = a ^ 1; /* a shorter way to the terminal */
+                nd[j].ts = nd[cur].ts;
+                nd[j].dist = nd[cur].dist + 1;
             }
         }
         if (mid == NONE) {
@@ -241,25 +261,25 @@ static void grow_and_augment(Graph *g)
             continue;
         }
         augment(g, mid);
-        /* cur stays at the front: it may still have paths (unless it lost its parent) */
+        /* cur stays: it may still have paths (unless it lost its parent) */
     }
 }
 
 /* The nodes from which the sink is reachable in the residual graph. */
 static void sink_side(Graph *g, uint8_t *sink)
 {
-    i64 *stack = g->orphans, top = 0;
+    idx *stack = g->orphans, top = 0;
     memset(sink, 0, (size_t)g->n);
-    for (i64 i = 0; i < g->n; i++)
-        if (g->tr[i] < 0) {
+    for (idx i = 0; i < g->n; i++)
+        if (g->nodes[i].tr < 0) {
             sink[i] = 1;
             stack[top++] = i;
         }
     while (top) {
-        i64 v = stack[--top];
-        for (i64 a = g->first[v]; a != NONE; a = g->next[a]) {
-            i64 w = g->head[a];
-            if (!sink[w] && g->rcap[a ^ 1] > 0) { /* w -> v has room */
+        idx v = stack[--top];
+        for (idx a = g->nodes[v].first; a != NONE; a = g->arcs[a].next) {
+            idx w = g->arcs[a].head;
+            if (!sink[w] && g->arcs[a ^ 1].rcap > 0) { /* w -> v has room */
                 sink[w] = 1;
                 stack[top++] = w;
             }
@@ -267,57 +287,42 @@ static void sink_side(Graph *g, uint8_t *sink)
     }
 }
 
-static void graph_free(Graph *g)
-{
-    free(g->first); free(g->next); free(g->head); free(g->rcap); free(g->tr); free(g->parent);
-    free(g->is_sink); free(g->ts); free(g->dist); free(g->queue); free(g->in_queue); free(g->orphans);
-}
-
-/* Builds the graph (arcs 2e and 2e + 1 for edge e; each node's arcs in the order of its edges) and cuts it; the
- * terminal capacities tcap are taken over (owned by the graph). Returns -1 when out of memory. */
-static int cut_graph(i64 n, i64 m, const i64 *u, const i64 *v, const i64 *cap, i64 *tcap, uint8_t *sink)
+/* Builds the graph (arcs 2e and 2e + 1 for edge e; each node's arcs in the order of its edges) and cuts it.
+ * Capacities in [0, CAP_LIMIT], |tcap| <= CAP_LIMIT, n and 2 m under 2^31 (the caller checks). Returns -1 when out
+ * of memory. */
+static int cut_graph(i64 n, i64 m, const i64 *u, const i64 *v, const i64 *cap, const i64 *tcap, uint8_t *sink)
 {
     Graph g;
-    memset(&g, 0, sizeof g);
-    g.n = n;
-    g.m = m;
     size_t nn = (size_t)(n > 0 ? n : 1), aa = (size_t)(2 * m > 0 ? 2 * m : 1);
-    g.first = malloc(nn * sizeof(i64));
-    g.next = malloc(aa * sizeof(i64));
-    g.head = malloc(aa * sizeof(i64));
-    g.rcap = malloc(aa * sizeof(i64));
-    g.tr = tcap;
-    g.parent = malloc(nn * sizeof(i64));
-    g.is_sink = calloc(nn, 1);
-    g.ts = calloc(nn, sizeof(i64));
-    g.dist = calloc(nn, sizeof(i64));
-    g.queue = malloc((nn + 1) * sizeof(i64));
-    g.in_queue = calloc(nn, 1);
-    g.orphans = malloc(nn * sizeof(i64));
-    if (!g.first || !g.next || !g.head || !g.rcap || !g.parent || !g.is_sink || !g.ts || !g.dist || !g.queue
-        || !g.in_queue || !g.orphans) {
-        g.tr = NULL;
-        graph_free(&g);
+    memset(&g, 0, sizeof g);
+    g.n = (idx)n;
+    g.nodes = calloc(nn, sizeof(Node));
+    g.arcs = malloc(aa * sizeof(Arc));
+    g.queue = malloc((nn + 1) * sizeof(idx));
+    g.orphans = malloc(nn * sizeof(idx));
+    if (!g.nodes || !g.arcs || !g.queue || !g.orphans) {
+        free(g.nodes); free(g.arcs); free(g.queue); free(g.orphans);
         return -1;
     }
-    for (i64 i = 0; i < n; i++)
-        g.first[i] = NONE;
+    for (i64 i = 0; i < n; i++) {
+        g.nodes[i].first = NONE;
+        g.nodes[i].tr = (int32_t)tcap[i];
+    }
     for (i64 e = m - 1; e >= 0; e--) { /* pushed in reverse: each node's list in edge order */
-        i64 a = 2 * e;
-        g.head[a] = v[e];
-        g.rcap[a] = cap[e];
-        g.next[a] = g.first[u[e]];
-        g.first[u[e]] = a;
-        g.head[a + 1] = u[e];
-        g.rcap[a + 1] = 0;
-        g.next[a + 1] = g.first[v[e]];
-        g.first[v[e]] = a + 1;
+        idx a = (idx)(2 * e);
+        g.arcs[a].head = (idx)v[e];
+        g.arcs[a].rcap = (int32_t)cap[e];
+        g.arcs[a].next = g.nodes[u[e]].first;
+        g.nodes[u[e]].first = a;
+        g.arcs[a + 1].head = (idx)u[e];
+        g.arcs[a + 1].rcap = 0;
+        g.arcs[a + 1].next = g.nodes[v[e]].first;
+        g.nodes[v[e]].first = a + 1;
     }
     g.time = 1;
     grow_and_augment(&g);
     sink_side(&g, sink);
-    g.tr = NULL;
-    graph_free(&g);
+    free(g.nodes); free(g.arcs); free(g.queue); free(g.orphans);
     return 0;
 }
 
@@ -595,6 +600,10 @@ static PyObject *py_solve_move(PyObject *self, PyObject *args)
         goto fail;
     b[10].held = 1;
     Py_ssize_t npos = b[10].b.len / 8;
+    if (n_act >= INT32_MAX / 8) {
+        PyErr_SetString(PyExc_ValueError, "move too large");
+        goto fail;
+    }
     if (N < 0 || nlut < 1 || npos < 1 || b[1].b.len != 8 * n_act || b[6].b.len != 4 * k * (N + 1)
         || b[9].b.len != 8 * nlut || b[10].b.len != 8 * npos) {
         PyErr_SetString(PyExc_ValueError, "bad buffer sizes");
@@ -684,24 +693,28 @@ static PyObject *py_min_cut(PyObject *self, PyObject *args)
         release(b, 5);
         return NULL;
     }
-    const i64 *u = b[0].b.buf, *v = b[1].b.buf, *cap = b[2].b.buf;
+    const i64 *u = b[0].b.buf, *v = b[1].b.buf, *cap = b[2].b.buf, *tcap = b[3].b.buf;
+    if (n >= INT32_MAX / 2 || m >= INT32_MAX / 2) {
+        release(b, 5);
+        PyErr_SetString(PyExc_ValueError, "graph too large");
+        return NULL;
+    }
     for (Py_ssize_t e = 0; e < m; e++)
-        if (u[e] < 0 || u[e] >= n || v[e] < 0 || v[e] >= n || u[e] == v[e] || cap[e] < 0) {
+        if (u[e] < 0 || u[e] >= n || v[e] < 0 || v[e] >= n || u[e] == v[e] || cap[e] < 0 || cap[e] > CAP_LIMIT) {
             release(b, 5);
-            PyErr_SetString(PyExc_ValueError, "edges must join two distinct nodes with a capacity >= 0");
+            PyErr_SetString(PyExc_ValueError, "edges must join two distinct nodes with a capacity in [0, 2^30]");
             return NULL;
         }
-    i64 *tcap = malloc((size_t)(n ? n : 1) * sizeof(i64));
-    if (!tcap) {
-        release(b, 5);
-        return PyErr_NoMemory();
-    }
-    memcpy(tcap, b[3].b.buf, (size_t)n * sizeof(i64));
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (tcap[i] < -CAP_LIMIT || tcap[i] > CAP_LIMIT) {
+            release(b, 5);
+            PyErr_SetString(PyExc_ValueError, "terminal capacities must be within [-2^30, 2^30]");
+            return NULL;
+        }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = cut_graph(n, m, u, v, cap, tcap, b[4].b.buf);
     Py_END_ALLOW_THREADS
-    free(tcap);
     release(b, 5);
     if (rc < 0)
         return PyErr_NoMemory();
