@@ -147,6 +147,10 @@ def write_polygons(path, table: str, polygons: list, fields: dict, crs, *, descr
     columns = [np.asarray(fields[n]) for n in names]
     con = sqlite3.connect(path, isolation_level=None)
     try:
+        # a temporary renamed into place once verified (geoortho.atomic): no journal file and no fsync needed (the
+        # database's bytes are the same; a crash leaves a temporary, never a half-written output)
+        con.execute("PRAGMA journal_mode = MEMORY")
+        con.execute("PRAGMA synchronous = OFF")
         con.execute("PRAGMA application_id = 1196444487")  # 'GPKG'
         con.execute("PRAGMA user_version = 10300")
         con.execute("BEGIN")
