@@ -14,6 +14,7 @@
 #include <Python.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 typedef Py_ssize_t idx_t;
 
@@ -248,11 +249,22 @@ static int line_filter(const char *in, char *out, idx_t rows, idx_t cols, int ax
     }
     for (line = 0; line < rows; line++) {
         idx_t base = line * cols;
-        for (k = -before; k < cols + after; k++)
+        /* the extension by reflection at both ends, the line itself copied straight */
+        for (k = -before; k < 0; k++)
+            ibuf[k + before] = load(in, is_double, base + reflect_index(k, cols));
+        if (is_double)
+            memcpy(ibuf + before, (const double *)in + base, sizeof(double) * (size_t)cols);
+        else
+            for (k = 0; k < cols; k++)
+                ibuf[k + before] = (double)((const float *)in)[base + k];
+        for (k = cols; k < cols + after; k++)
             ibuf[k + before] = load(in, is_double, base + reflect_index(k, cols));
         filter_line(ibuf, obuf, cols, kind, size);
-        for (k = 0; k < cols; k++)
-            store(out, is_double, base + k, obuf[k]);
+        if (is_double)
+            memcpy((double *)out + base, obuf, sizeof(double) * (size_t)cols);
+        else
+            for (k = 0; k < cols; k++)
+                ((float *)out)[base + k] = (float)obuf[k];
     }
     free(ibuf);
     free(obuf);
