@@ -112,3 +112,27 @@ def test_the_extension_is_built_where_a_compiler_is():
     if shutil.which(sysconfig.get_config_var("CC").split()[0] if sysconfig.get_config_var("CC") else "cc") is None:
         pytest.skip("no C compiler: the SciPy fallback runs")
     assert distance._ndi is not None, "geoortho.mosaic._ndi was not built (pip install -e . compiles it)"
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_zero_invalid_is_numpy_s_boolean_assignment(dtype, path, monkeypatch):
+    from geoortho.mosaic.inputs import zero_invalid
+
+    rng = np.random.default_rng(2)
+    if path == "numpy":
+        monkeypatch.setenv("GEOORTHO_NATIVE", "0")
+    for shape in [(1, 1), (4, 7), (1, 31, 17), (3, 64, 90), (2, 2, 5, 6)]:
+        a = rng.normal(0, 3, shape).astype(dtype)
+        a[rng.random(shape) < 0.05] = np.nan
+        a[rng.random(shape) < 0.05] = -0.0
+        valid = rng.random(shape[-2:]) < 0.6
+        want = a.copy()
+        want[(Ellipsis, ~valid)] = 0
+        zero_invalid(a, valid)
+        assert np.array_equal(a.view(np.uint8), want.view(np.uint8)), shape
+    strided = rng.normal(0, 1, (3, 20, 30)).astype(dtype)[:, ::2]  # not C-ordered: numpy's own assignment
+    valid = rng.random((10, 30)) < 0.5
+    want = strided.copy()
+    want[:, ~valid] = 0
+    zero_invalid(strided, valid)
+    assert np.array_equal(strided, want)

@@ -344,9 +344,58 @@ static PyObject *py_feature_transform(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* zero_invalid(a, mask, bands, pixels, itemsize): a[b, p] = 0 wherever mask[p] is 0, for every band b of a C-ordered
+ * (bands, pixels) array of 4- or 8-byte floats: numpy's a[:, ~mask] = 0 (+0.0, the same bits), without its index. */
+static PyObject *py_zero_invalid(PyObject *self, PyObject *args)
+{
+    PyObject *aobj, *mobj;
+    Py_ssize_t bands, pixels, itemsize;
+    Py_buffer ab, mb;
+
+    if (!PyArg_ParseTuple(args, "OOnnn", &aobj, &mobj, &bands, &pixels, &itemsize))
+        return NULL;
+    if (bands < 0 || pixels < 0 || (itemsize != 4 && itemsize != 8)) {
+        PyErr_SetString(PyExc_ValueError, "bad shape or item size");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(aobj, &ab, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    if (PyObject_GetBuffer(mobj, &mb, PyBUF_C_CONTIGUOUS) < 0) {
+        PyBuffer_Release(&ab);
+        return NULL;
+    }
+    if (ab.len != bands * pixels * itemsize || mb.len != pixels) {
+        PyBuffer_Release(&ab);
+        PyBuffer_Release(&mb);
+        PyErr_SetString(PyExc_ValueError, "buffer sizes do not match the shape");
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    {
+        const uint8_t *m = mb.buf;
+        for (Py_ssize_t b = 0; b < bands; b++) {
+            if (itemsize == 4) {
+                float *a = (float *)ab.buf + b * pixels;
+                for (Py_ssize_t p = 0; p < pixels; p++)
+                    a[p] = m[p] ? a[p] : 0.0f; /* branch-free: the compiler blends */
+            } else {
+                double *a = (double *)ab.buf + b * pixels;
+                for (Py_ssize_t p = 0; p < pixels; p++)
+                    a[p] = m[p] ? a[p] : 0.0;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&mb);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"feature_transform", py_feature_transform, METH_VARARGS,
      "feature_transform(mask_u8, rows, cols, out_int32): nearest zero pixel of every pixel (SciPy's tie-breaking)."},
+    {"zero_invalid", py_zero_invalid, METH_VARARGS,
+     "zero_invalid(a, mask_u8, bands, pixels, itemsize): a[:, ~mask] = 0 for a C-ordered float array."},
     {"line_filter", py_line_filter, METH_VARARGS,
      "line_filter(in, out, rows, cols, axis, is_double, kind, size): SciPy's uniform (0), [-1,0,1] (1) or [1,2,1] "
      "(2) filter of every line along axis, mode reflect."},

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from .distance import edt32, nearest_indices
+from .inputs import zero_invalid
 
 MODES = ("none", "feather", "multiband")
 
@@ -126,7 +127,7 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions) -> np.ndarray
         res = _feather(images, labels, present, out, options.width_px)
     else:
         res = _multiband(images, labels, present, out, options)
-    res[:, labels < 0] = 0
+    zero_invalid(res, labels >= 0)
     return res
 
 

@@ -42,7 +42,7 @@ from . import balance as _balance
 from . import seams as _seams
 from . import visible as _visible
 from .blend import BlendOptions, blend, labels_in
-from .inputs import OrthoSet, decimated
+from .inputs import OrthoSet, decimated, zero_invalid
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg
 
@@ -313,7 +313,7 @@ def plan(orthos: OrthoSet, config: MosaicConfig, *, dsm=None, seamlines: dict | 
         corr = _balance.Correction.identity(len(layers), nb)
     for ly in layers:
         ly.data = corr.apply(ly.index, ly.data)
-        ly.data[:, ~ly.valid] = 0
+        zero_invalid(ly.data, ly.valid)
     hag = None
     scale = 1.0
     if dsm is not None:
@@ -342,7 +342,7 @@ def read_corrected(orthos: OrthoSet, plan_: Plan, index: int, window: GeoGrid, r
         return held
     data, valid = orthos.read(s, window, row_off, col_off)
     data = plan_.correction.apply(index, data[plan_.bands])
-    data[:, ~valid] = 0
+    zero_invalid(data, valid)
     return data, valid
 
 

@@ -29,6 +29,7 @@ from ..errors import ConfigError
 from . import filters  # scipy.ndimage's values, without importing SciPy
 from .distance import edt64, nearest_indices
 from .expansion import FeatureStack, _mean_abs, cut, edge_costs  # noqa: F401 (the cut's API, here)
+from .inputs import zero_invalid
 
 
 
@@ -195,7 +196,7 @@ def height_above_ground(dsm: np.ndarray, ground_window_px: int) -> np.ndarray:
     ground = filters.maximum_filter(filters.minimum_filter(src, size), size).astype(np.float64)
     ground = filters.uniform_filter(ground, max(3, size // 4))
     hag = np.clip(filled - ground, 0, None)
-    hag[holes] = 0
+    zero_invalid(hag, ~holes)
     return hag.astype(np.float32)
 
 
@@ -211,9 +212,9 @@ def compute_features(layers: list[Layer], scale: float | None = None) -> float:
         gx = filters.sobel(mean, 1) / 8.0
         gy = filters.sobel(mean, 0) / 8.0
         # gradients are unreliable next to invalid pixels
-        edge = ~filters.binary_erosion(ly.valid, 1)
-        gx[edge] = 0
-        gy[edge] = 0
+        inner = filters.binary_erosion(ly.valid, 1)
+        zero_invalid(gx, inner)
+        zero_invalid(gy, inner)
         ly.features = np.concatenate([norm, 2.0 * gx[None], 2.0 * gy[None]]).astype(np.float32)
     return scale
 
