@@ -227,6 +227,24 @@ def test_separable_heights_without_the_dem_cache(model, dem, grid):
     assert np.array_equal(v1, v2) and np.array_equal(h1[v1], h2[v2])
 
 
+def test_the_dem_is_read_once_per_dem_object(model, dsm_path, grid, monkeypatch):
+    """A batch worker keeps its DEM between ortho tasks: the samplers of later orthos reuse its posts (read-only),
+    a new DEM object reads them again."""
+    from geoortho.ortho import heights
+
+    reads = []
+    real = heights._Separable._read
+    monkeypatch.setattr(heights._Separable, "_read", lambda self, win: reads.append(win) or real(self, win))
+    dem = DEM(dsm_path, vertical="ellipsoid")
+    first, second = heights._Separable(dem), heights._Separable(dem)
+    assert len(reads) == 1 and first.cached[0] is second.cached[0]
+    assert not first.cached[0].flags.writeable and not first.cached[1].flags.writeable
+    tile = grid.window(100, 150, 200, 300)
+    h1, v1 = first(tile)
+    h2, v2 = heights._Separable(DEM(dsm_path, vertical="ellipsoid"))(tile)
+    assert len(reads) == 2 and np.array_equal(v1, v2) and np.array_equal(h1[v1], h2[v2])
+
+
 @pytest.mark.parametrize("resampling", ["nearest", "bilinear", "cubic"])
 def test_heights_on_another_grid(model, dsm_path, resampling):
     dem = DEM(dsm_path, vertical="ellipsoid", resampling=resampling)

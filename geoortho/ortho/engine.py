@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ..errors import DEMCoverageError
 from .config import OrthoConfig, output_nodata
@@ -270,6 +270,20 @@ def _resampled(reader, tile, window, u, v, inside, sel, kernel, nodata, meta) ->
     return TileResult(tile.row_off, tile.col_off, out, valid, *meta, window)
 
 
+_blas = {"controller": None, "modules": -1}
+
+
+def _blas_limit():
+    """BLAS pools at one thread (a context manager), through a controller kept while no module was imported since
+    it scanned the loaded libraries: each new controller's scan cost ~4 ms, per ortho (a batch job's 200-px orthos
+    take ~0.1 s)."""
+    from threadpoolctl import ThreadpoolController
+
+    if _blas["controller"] is None or _blas["modules"] != len(sys.modules):
+        _blas.update(controller=ThreadpoolController(), modules=len(sys.modules))
+    return _blas["controller"].limit(limits=1, user_api="blas")
+
+
 def iter_tiles(model, reader, dem, grid, config: OrthoConfig, *, nodata=None, dem_name=None):
     """Orthorectify ``grid`` tile by tile on a thread pool; yields :class:`TileResult` in grid order.
 
@@ -288,7 +302,7 @@ def iter_tiles(model, reader, dem, grid, config: OrthoConfig, *, nodata=None, de
     tiles = grid.tiles(config.work_size_for(grid.shape))
     # parallelism is over tiles: BLAS thread pools (the lattice's small matrix products) would only fight the tile
     # threads for the cores, and busy-wait doing it
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_limit():
         workers = config.n_workers
         if workers == 1:
             for t in tiles:

@@ -116,7 +116,24 @@ class _Separable:
         s = dem._sources[0]
         self.cached = None
         if s.width * s.height <= cache_px:
-            self.cached = self._read(Window(0, 0, s.width, s.height))
+            self.cached = self._whole()
+
+    def _whole(self):
+        """The DEM's posts and their validity, read once per DEM object and kept with it (read-only): a batch
+        worker keeps its DEM between ortho tasks, and reading a 0.8 Mpost DEM was ~15 ms of a small ortho's
+        ~0.1 s."""
+        dem, s = self.dem, self.dem._sources[0]
+        found = getattr(dem, "_separable_posts", None)
+        if found is not None and found[0] == (s.path, dem.band):
+            return found[1]
+        data, good = self._read(Window(0, 0, s.width, s.height))
+        data.setflags(write=False)
+        good.setflags(write=False)
+        try:
+            dem._separable_posts = ((s.path, dem.band), (data, good))
+        except AttributeError:  # a DEM that takes no attributes: read per sampler
+            pass
+        return data, good
 
     def _read(self, win):
         dem, s = self.dem, self.dem._sources[0]
