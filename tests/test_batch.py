@@ -129,6 +129,10 @@ def test_dry_run_prints_the_plan(scene, tmp_path, capsys):
     assert stages.count("mosaic") >= 3  # the tile blocks, the seam measures, the assembly
     assert names[3:] and all(n.startswith("refine-") for n in names[3:]), names  # the seams' refinement parts
     assert d["tasks"][-1]["name"] == "orthomosaic" and d["tasks"][-1]["stage"] == "mosaic"
+    # the orthos' STAC items: a task after the layer tasks (it starts with the seams task), before the seams
+    order = [t["name"] for t in d["tasks"]]
+    assert [t["stage"] for t in d["tasks"] if t["name"].startswith("stac-")] == ["report"]
+    assert order.index("layers-000-of-001") < order.index("stac-000-of-001") < order.index("seams")
     rows, cols = d["plan"]["mosaic_shape"]
     assert 100 < rows < 5000 and 100 < cols < 5000
     assert not (tmp_path / "o").exists()
@@ -174,6 +178,8 @@ def test_whole_job_products(finished, scene):
         assert part in html
     cat = json.loads((out / "stac" / "catalog.json").read_text())
     assert cat["type"] == "Catalog" and len([link for link in cat["links"] if link["rel"] == "item"]) == 5
+    made = {n for r in result.results.values() for n in (r.get("items") or {})}  # by the STAC tasks
+    assert made == {o.stem for o in orthos}
     item = json.loads(next((out / "stac").rglob("orthomosaic.json")).read_text())
     assert "proj:code" in item["properties"] or "proj:epsg" in item["properties"]
     assert any("raster" in e for e in item["stac_extensions"])

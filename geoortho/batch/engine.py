@@ -214,8 +214,9 @@ def _execute(client, tasks, journal, forced, emit, *, retries: int):
             emit(_finished(t, entry["result"], True, len(results), total))
             continue
         deps = [futures.get(d, results.get(d)) for d in t.deps]
+        after = [futures[d] for d in t.after if d in futures]  # waited for, their results not used
         f = client.submit(run_task, t.func, t.kwargs, t.threads, *deps, key=f"{t.key}-{nonce}", pure=False,
-                          retries=retries)
+                          retries=retries, priority=t.priority, **({"after": after} if after else {}))
         futures[t.key] = f
         by_dask_key[f.key] = t
     try:

@@ -31,6 +31,11 @@ class Task:
     intermediate: bool = False
     #: its result stands for its stage in the report (not the seams' refine parts nor the seam measures)
     summary: bool = True
+    #: Dask's priority (higher first): the STAC tasks' is lower, so a worker makes them when nothing else is ready
+    priority: int = 0
+    #: tasks it starts after without using their results (not in its key): the STAC tasks wait for the seams'
+    #: layer tasks, so they fill the time the seams task leaves a worker idle instead of running between the orthos
+    after: tuple = ()
 
 
 def layout(outdir) -> dict:
@@ -83,6 +88,7 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
                        *terrain_files], deps=deps, version=version)
         tasks.append(Task(key, "ortho", name, "ortho", kw, deps, threads=s["ortho"]["threads"] or 1))
         ortho_keys.append(key)
+    ortho_tasks = tasks[-len(ortho_keys):] if ortho_keys else []
     mosaic_key = None
     if s["mosaic"]["enabled"] and ortho_keys:
         seam_dsm = s["terrain"]["dsm"] or (dsm.terrain_file if dsm and dsm.for_ortho else None)
@@ -95,6 +101,39 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
         key = task_key("accuracy", "checkpoints", options=kw, inputs=[s["control"]["checkpoints"]], deps=deps,
                        version=version)
         tasks.append(Task(key, "accuracy", "checkpoints", "accuracy", kw, deps))
+    # the STAC items start with the seams task (after the layer tasks it waits for): they fill the time that task
+    # leaves the other workers idle
+    layers = [k for k, t in enumerate(tasks) if t.func == "layers"]
+    at = layers[-1] + 1 if layers else len(tasks)
+    tasks[at:at] = _stac_tasks(ortho_tasks, after=tuple(tasks[k].key for k in layers), version=version)
+    return tasks
+
+
+#: Orthos whose STAC items one STAC task makes (~20 ms each), and most STAC tasks per job.
+ORTHOS_PER_STAC_TASK = 10
+MAX_STAC_TASKS = 256
+#: The STAC tasks' priority: below every other task's (0), so the workers make the items when the job's chain leaves
+#: one of them idle (the seams task: one worker's while the others would wait), never before a task of the chain.
+STAC_PRIORITY = -10
+
+
+def _stac_tasks(orthos: list, *, after: tuple = (), version: str) -> list:
+    """The orthos' STAC items (stage report), each task those of a run of consecutive orthos, after them (and after
+    the tasks ``after``)."""
+    tasks: list[Task] = []
+    if not orthos:
+        return tasks
+    n = max(1, min(MAX_STAC_TASKS, -(-len(orthos) // ORTHOS_PER_STAC_TASK)))
+    per = -(-len(orthos) // n)
+    for k in range(n):
+        mine = orthos[k * per:(k + 1) * per]
+        if not mine:
+            continue
+        name = f"stac-{k:03d}-of-{n:03d}"
+        kw = dict(products=[[t.name, t.kwargs["out"]] for t in mine])
+        key = task_key("report", name, options=kw, deps=[t.key for t in mine], version=version)
+        tasks.append(Task(key, "report", name, "stac", kw, tuple(t.key for t in mine), threads=1, summary=False,
+                          priority=STAC_PRIORITY, after=after))
     return tasks
 
 

@@ -257,7 +257,10 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
         if r is not None and t.stage != "ortho" and not t.intermediate and t.summary:
             by_stage[t.stage] = r
     orthos = {t.name: results[t.key]["path"] for t in tasks if t.stage == "ortho" and t.key in results}
-    items = {t.name: results[t.key].get("stac") for t in tasks if t.stage == "ortho" and t.key in results}
+    items = {}  # the orthos' from the STAC tasks (any missing is made here)
+    for t in tasks:
+        if t.func == "stac" and t.key in results:
+            items.update(results[t.key].get("items") or {})
     rasters = dict(orthos)
     if "mosaic" in by_stage:
         rasters["orthomosaic"] = by_stage["mosaic"]["mosaic"]

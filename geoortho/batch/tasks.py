@@ -33,8 +33,9 @@ def _thread_limit(func_name: str):
     return controller.limit(limits=1), lambda: None
 
 
-def run_task(func_name: str, kwargs: dict, threads: int | None = None, *deps):
-    """Run one task in this worker (``deps``: the results of the tasks it waits for, in order)."""
+def run_task(func_name: str, kwargs: dict, threads: int | None = None, *deps, after=None):
+    """Run one task in this worker (``deps``: the results of the tasks it waits for, in order; ``after``: those of
+    tasks it only starts after, unused)."""
     t0 = time.perf_counter()
     failed = next((d for d in deps if isinstance(d, dict) and "error" in d), None)
     if failed is not None:
@@ -142,13 +143,17 @@ def ortho(*, image, model, out, sensor, terrain, crs, res, options, threads=None
     run = orthorectify(m, out, image=image, dem=_terrain(terrain), crs=crs, resolution_m=res, config=config,
                        overwrite=True, quality=quality)
     r = run.report
-    from .report import stac_item
-
     return {"outputs": [out] + ([quality] if quality else []), "path": out, "model": model,
-            "stac": stac_item(out, os.path.splitext(os.path.basename(out))[0]),
             "shape": [run.grid.height, run.grid.width],
             "valid_fraction": r.valid_pixels / max(r.output_pixels, 1),
             "max_error_px": None if math.isnan(r.max_error_px) else r.max_error_px}
+
+
+def stac(*, products, threads=None, deps=()):
+    """The STAC items of ``products`` (``[name, path]`` pairs: orthos their tasks wrote), for the catalog."""
+    from .report import stac_item
+
+    return {"outputs": [], "items": {name: stac_item(path, name) for name, path in products}}
 
 
 def mosaic(*, out, dsm, options, threads=None, deps=()):
@@ -189,7 +194,7 @@ def _mosaic_task(name):
     return run
 
 
-TASKS = {"adjust": adjust, "ortho": ortho, "accuracy": accuracy,
+TASKS = {"adjust": adjust, "ortho": ortho, "accuracy": accuracy, "stac": stac,
          **{name: _mosaic_task(name) for name in ("grid", "layers", "seams", "refine", "tiles", "measures",
                                                     "assemble")}}
 
