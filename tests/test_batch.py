@@ -178,8 +178,12 @@ def test_whole_job_products(finished, scene):
         assert part in html
     cat = json.loads((out / "stac" / "catalog.json").read_text())
     assert cat["type"] == "Catalog" and len([link for link in cat["links"] if link["rel"] == "item"]) == 5
-    made = {n for r in result.results.values() for n in (r.get("items") or {})}  # by the STAC tasks
-    assert made == {o.stem for o in orthos}
+    made = {n: f for r in result.results.values() for n, f in (r.get("written") or {}).items()}  # STAC tasks
+    assert set(made) == {o.stem for o in orthos}
+    linked = {os.path.abspath(link["href"]) for link in cat["links"] if link["rel"] == "item"}
+    assert {os.path.abspath(f) for f in made.values()} < linked
+    item = json.loads(Path(made[orthos[0].stem]).read_text())
+    assert (Path(made[orthos[0].stem]).parent / item["assets"]["data"]["href"]).resolve() == orthos[0].resolve()
     item = json.loads(next((out / "stac").rglob("orthomosaic.json")).read_text())
     assert "proj:code" in item["properties"] or "proj:epsg" in item["properties"]
     assert any("raster" in e for e in item["stac_extensions"])
@@ -339,7 +343,7 @@ def test_kill_the_whole_job_then_resume(scene, tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
-    assert summary["cached"] == done and summary["ran"] == 4 - done
+    assert summary["cached"] == done and summary["ran"] == 5 - done  # of 4 orthos and the STAC task of their items
     clean = tmp_path / "clean"
     run(load_job(p), clean)
     for f in (clean / "orthophotos").glob("*.tif"):
@@ -367,7 +371,7 @@ def test_kill_a_worker_midway(scene, tmp_path):
 
         result = run(load_job(p), tmp_path / "out", client=c, progress=kill_on_first)
         assert not psutil.pid_exists(pids[0]) or psutil.Process(pids[0]).status() == psutil.STATUS_ZOMBIE
-    assert len(result.ran) == 4
+    assert len(result.ran) == 5  # the 4 orthos and the STAC task of their items
     clean = tmp_path / "clean"
     run(load_job(p), clean)
     for f in (clean / "orthophotos").glob("*.tif"):
@@ -413,3 +417,28 @@ def test_ortho_of_several_images_equals_the_batch_orthos(scene, tmp_path, capsys
     assert again.exit_code == 2 and "--overwrite" in again.stderr and len(again.stderr.strip().splitlines()) == 1
     both = _cli(capsys, "ortho", *images, "-o", tmp_path / "x.tif", "--height", "100")
     assert both.exit_code == 2 and "--outdir" in both.stderr
+
+
+def test_stac_items_written_by_tasks_make_the_same_catalog(tmp_path):
+    """The STAC tasks write their orthos' items (report.write_items) and the client links them: the catalog and
+    the items are those the client writes when it makes every item itself (pystac's own catalog)."""
+    import numpy as np
+    from rasterio.transform import from_origin
+
+    from geoortho.batch import report
+
+    paths = {}
+    for k, name in enumerate(("IMG_000", "IMG_001", "orthomosaic")):
+        paths[name] = str(tmp_path / f"{name}.tif")
+        with rasterio.open(paths[name], "w", driver="GTiff", width=20, height=10, count=1, dtype="uint8",
+                           crs="EPSG:32630", transform=from_origin(500000 + 10 * k, 4400000, 1.0, 1.0)) as ds:
+            ds.write(np.full((1, 10, 20), 10 + k, np.uint8))
+    items = {n: report.stac_item(p, n) for n, p in paths.items()}
+    whole = report.stac_items(paths, str(tmp_path / "a"), items)
+    by_task = report.write_items({n: paths[n] for n in ("IMG_000", "IMG_001")}, str(tmp_path / "b"), items)
+    parts = report.stac_items(paths, str(tmp_path / "b"), items, dict(zip(("IMG_000", "IMG_001"), by_task)))
+    assert [Path(p).relative_to(tmp_path / "a") for p in whole] == [Path(p).relative_to(tmp_path / "b")
+                                                                   for p in parts]
+    for a, b in zip(whole, parts):
+        assert Path(a).read_text().replace(str(tmp_path / "a"), "X") == \
+            Path(b).read_text().replace(str(tmp_path / "b"), "X"), a

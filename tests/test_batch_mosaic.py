@@ -143,7 +143,7 @@ def test_a_changed_blend_reruns_the_tiles_not_the_seams(finished):
     stages = {k.split("-")[0] for k in changed.ran}
     assert stages == {"mosaic"}, stages
     n_tiles = sum(1 for k in [*result.ran, *result.cached] if k.startswith("mosaic-tiles"))
-    assert len(changed.ran) == n_tiles + 1
+    assert len(changed.ran) == n_tiles + 2  # and their assembly, and the mosaic's result (not the seam measures)
 
 
 def test_the_refine_tasks_labels_are_the_single_process_refinement(finished):

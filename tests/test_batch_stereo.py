@@ -288,9 +288,9 @@ def test_resume_reruns_nothing_and_a_new_dsm_res_only_the_dsm_and_after(finished
     assert not again.ran and len(again.cached) == len(result.ran)
     changed = run(load_job(p, overrides={"dsm": {"res": 0.5}}), out, resume=True)
     ran = sorted({k.split("-")[0] for k in changed.ran})
-    assert ran == ["dsm", "mosaic", "ortho", "seams"], ran  # not the adjustment
+    assert ran == ["dsm", "mosaic", "ortho", "report", "seams"], ran  # not the adjustment (report: the orthos' STAC)
     with rasterio.open(out / "dsm" / "dsm.tif") as ds:
         assert ds.res == pytest.approx((0.5, 0.5))
     ortho_only = run(load_job(p, overrides={"dsm": {"res": 0.5}, "ortho": {"resampling": "cubic"}}), out,
                      resume=True)
-    assert sorted({k.split("-")[0] for k in ortho_only.ran}) == ["mosaic", "ortho", "seams"]  # not the DSM
+    assert sorted({k.split("-")[0] for k in ortho_only.ran}) == ["mosaic", "ortho", "report", "seams"]  # not the DSM

@@ -105,7 +105,8 @@ def build_graph(job, plan, outdir, *, version: str, cores: int = 1) -> list[Task
     # leaves the other workers idle
     layers = [k for k, t in enumerate(tasks) if t.func == "layers"]
     at = layers[-1] + 1 if layers else len(tasks)
-    tasks[at:at] = _stac_tasks(ortho_tasks, after=tuple(tasks[k].key for k in layers), version=version)
+    tasks[at:at] = _stac_tasks(ortho_tasks, out["stac"], after=tuple(tasks[k].key for k in layers),
+                               version=version)
     return tasks
 
 
@@ -117,9 +118,9 @@ MAX_STAC_TASKS = 256
 STAC_PRIORITY = -10
 
 
-def _stac_tasks(orthos: list, *, after: tuple = (), version: str) -> list:
-    """The orthos' STAC items (stage report), each task those of a run of consecutive orthos, after them (and after
-    the tasks ``after``)."""
+def _stac_tasks(orthos: list, stac_dir: str, *, after: tuple = (), version: str) -> list:
+    """The orthos' STAC items written into ``stac_dir`` (stage report), each task those of a run of consecutive
+    orthos, after them (and after the tasks ``after``)."""
     tasks: list[Task] = []
     if not orthos:
         return tasks
@@ -130,7 +131,7 @@ def _stac_tasks(orthos: list, *, after: tuple = (), version: str) -> list:
         if not mine:
             continue
         name = f"stac-{k:03d}-of-{n:03d}"
-        kw = dict(products=[[t.name, t.kwargs["out"]] for t in mine])
+        kw = dict(products=[[t.name, t.kwargs["out"]] for t in mine], stac_dir=stac_dir)
         key = task_key("report", name, options=kw, deps=[t.key for t in mine], version=version)
         tasks.append(Task(key, "report", name, "stac", kw, tuple(t.key for t in mine), threads=1, summary=False,
                           priority=STAC_PRIORITY, after=after))
@@ -145,8 +146,8 @@ GRID_KEYS = ("max_seam_pixels", "quality_layers")
 
 def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, version: str, cores: int,
                   dsm=None) -> str:
-    """The grid and layer tasks, the seams task, its refine tasks, the tile-block tasks, the seam measures and the
-    assembly task; returns the assembly's key.
+    """The grid and layer tasks, the seams task, its refine tasks, the tile-block tasks, the seam measures, the
+    assembly task and the mosaic's result (the assembly's with the seam measures); returns the result's key.
 
     The numbers of refine and tile tasks are fixed here from the planned mosaic size (each task takes its share of
     the refinement blocks and render tiles the seams task finds on the mosaic grid, and tasks beyond them have
@@ -195,14 +196,19 @@ def _mosaic_tasks(tasks: list, s: dict, plan, out: dict, ortho_keys: list, *, ve
         tasks.append(Task(key, "mosaic", name, "tiles", kw, (seams_key, *refine_keys), threads=1,
                           intermediate=True))
         tile_keys.append(key)
+    # the seam measures (one task of seconds) start first and run beside the refinement, the tiles and the
+    # assembly, which does not wait for them: the mosaic's result joins the two
     kw = dict(options={k: m[k] for k in SEAM_KEYS})
     measures_key = task_key("mosaic", "seam-measures", options=kw, deps=[seams_key], version=version)
     tasks.append(Task(measures_key, "mosaic", "seam-measures", "measures", kw, (seams_key,), threads=1,
-                      summary=False))
+                      summary=False, priority=1))
     kw = dict(out=out["mosaic"], options=m)
-    deps = (seams_key, measures_key, *tile_keys)
-    key = task_key("mosaic", "orthomosaic", options=kw, deps=list(deps), version=version)
-    tasks.append(Task(key, "mosaic", "orthomosaic", "assemble", kw, deps, threads=cores))
+    deps = (seams_key, *tile_keys)
+    assembly_key = task_key("mosaic", "assembly", options=kw, deps=list(deps), version=version)
+    tasks.append(Task(assembly_key, "mosaic", "assembly", "assemble", kw, deps, threads=cores, summary=False))
+    deps = (assembly_key, measures_key)
+    key = task_key("mosaic", "orthomosaic", options={}, deps=list(deps), version=version)
+    tasks.append(Task(key, "mosaic", "orthomosaic", "mosaic_result", {}, deps, threads=1))
     return key
 
 

@@ -34,24 +34,46 @@ def stac_item(path: str, name: str, *, media_type: str | None = None, properties
                             with_raster=True).to_dict()
 
 
-def stac_items(paths: dict, stac_dir: str, items: dict | None = None) -> list[str]:
-    """A STAC item per product (``items[name]`` when its task made it, else made here), and a catalog linking
-    them."""
+#: The catalog of a job's products (its id and description)
+CATALOG = ("geoortho-batch", "Products of a geoortho batch job")
+
+
+def write_items(products: dict, stac_dir: str, items: dict | None = None) -> list[str]:
+    """Each product's STAC item (``items[name]`` when its task made it, else made here) written where the job's
+    catalog in ``stac_dir`` links it (``NAME/NAME.json``, its links to the catalog, its asset relative), as
+    :func:`stac_items` writes them: a STAC task writes its orthos' items, so the client only links them."""
     import pystac
 
-    catalog = pystac.Catalog(id="geoortho-batch", description="Products of a geoortho batch job")
-    for name, path in paths.items():
+    catalog = pystac.Catalog(id=CATALOG[0], description=CATALOG[1])
+    for name, path in products.items():
         made = (items or {}).get(name)
-        catalog.add_item(pystac.Item.from_dict(made) if made else pystac.Item.from_dict(stac_item(path, name)))
+        catalog.add_item(pystac.Item.from_dict(made or stac_item(path, name)))
     catalog.normalize_hrefs(stac_dir)
     written = []
-    for root, _, items in catalog.walk():
-        for item in items:
-            item.assets["data"].href = os.path.relpath(paths[item.id], os.path.dirname(item.get_self_href()))
-            write_text(item.get_self_href(), json.dumps(item.to_dict(), indent=1))
-            written.append(item.get_self_href())
-        write_text(root.get_self_href(), json.dumps(root.to_dict(), indent=1))
-    return [catalog.get_self_href(), *written]
+    for item in catalog.get_items():
+        item.assets["data"].href = os.path.relpath(products[item.id], os.path.dirname(item.get_self_href()))
+        write_text(item.get_self_href(), json.dumps(item.to_dict(), indent=1))
+        written.append(item.get_self_href())
+    return written
+
+
+def stac_items(paths: dict, stac_dir: str, items: dict | None = None, written: dict | None = None) -> list[str]:
+    """A STAC item per product and a catalog linking them: the items of ``written`` (name -> its item file, by
+    :func:`write_items`) are linked as they are, the others written first (``items[name]`` when its task made it,
+    else made here). Returns the catalog's path, then the items' in the order of ``paths``."""
+    import pystac
+
+    written = dict(written or {})
+    todo = {n: p for n, p in paths.items() if n not in written}
+    written.update(zip(todo, write_items(todo, stac_dir, items)))
+    catalog = pystac.Catalog(id=CATALOG[0], description=CATALOG[1])
+    catalog.normalize_hrefs(stac_dir)
+    d = catalog.to_dict()  # its links: root, then self; the items' go between, as pystac's own catalog has them
+    links = [link for link in d["links"] if link["rel"] != "self"]
+    links += [{"rel": "item", "href": os.path.abspath(written[n]), "type": pystac.MediaType.GEOJSON} for n in paths]
+    d["links"] = links + [link for link in d["links"] if link["rel"] == "self"]
+    write_text(catalog.get_self_href(), json.dumps(d, indent=1))
+    return [catalog.get_self_href(), *(written[n] for n in paths)]
 
 
 def _svg_footprints(plan, width=520) -> str:
@@ -257,10 +279,10 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
         if r is not None and t.stage != "ortho" and not t.intermediate and t.summary:
             by_stage[t.stage] = r
     orthos = {t.name: results[t.key]["path"] for t in tasks if t.stage == "ortho" and t.key in results}
-    items = {}  # the orthos' from the STAC tasks (any missing is made here)
+    written, items = {}, {}  # the orthos' items, written by the STAC tasks (any missing is made here)
     for t in tasks:
         if t.func == "stac" and t.key in results:
-            items.update(results[t.key].get("items") or {})
+            written.update(results[t.key].get("written") or {})
     rasters = dict(orthos)
     if "mosaic" in by_stage:
         rasters["orthomosaic"] = by_stage["mosaic"]["mosaic"]
@@ -268,7 +290,7 @@ def write_products(job, plan, tasks, results: dict, out: dict, seconds: dict) ->
     if (by_stage.get("dsm") or {}).get("dsm"):
         rasters["dsm"] = by_stage["dsm"]["dsm"]
         items["dsm"] = by_stage["dsm"].get("stac")
-    stac = stac_items(rasters, out["stac"], items) if rasters else []
+    stac = stac_items(rasters, out["stac"], items, written) if rasters else []
     report_json = os.path.join(out["report"], "report.json")
     report_html = os.path.join(out["report"], "report.html")
     summary = {"plan": plan.describe(), "seconds": {k: round(v, 3) for k, v in seconds.items()},

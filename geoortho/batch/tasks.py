@@ -149,11 +149,13 @@ def ortho(*, image, model, out, sensor, terrain, crs, res, options, threads=None
             "max_error_px": None if math.isnan(r.max_error_px) else r.max_error_px}
 
 
-def stac(*, products, threads=None, deps=()):
-    """The STAC items of ``products`` (``[name, path]`` pairs: orthos their tasks wrote), for the catalog."""
-    from .report import stac_item
+def stac(*, products, stac_dir, threads=None, deps=()):
+    """The STAC items of ``products`` (``[name, path]`` pairs: orthos their tasks wrote), written where the job's
+    catalog in ``stac_dir`` links them (the client writes the catalog)."""
+    from .report import write_items
 
-    return {"outputs": [], "items": {name: stac_item(path, name) for name, path in products}}
+    written = write_items(dict(products), stac_dir)
+    return {"outputs": written, "written": {name: path for (name, _), path in zip(products, written)}}
 
 
 def mosaic(*, out, dsm, options, threads=None, deps=()):
@@ -196,7 +198,7 @@ def _mosaic_task(name):
 
 TASKS = {"adjust": adjust, "ortho": ortho, "accuracy": accuracy, "stac": stac,
          **{name: _mosaic_task(name) for name in ("grid", "layers", "seams", "refine", "tiles", "measures",
-                                                    "assemble")}}
+                                                    "assemble", "mosaic_result")}}
 
 
 def _dsm_task(name):

@@ -15,10 +15,12 @@ blocks, the seam measures, the assembly.
 - **tiles** (one task per block of render tiles): the tiles of :func:`geoortho.mosaic.engine.render_tiles`, each
   rendered by :func:`geoortho.mosaic.runner.tile_products` into a ``.npz`` file; a worker keeps the plan and the
   orthos it has opened for its next tile task, and opens only the orthos its tiles meet.
-- **measures** (one task, beside the tiles): the seams' geometric mismatch.
+- **measures** (one task, started first beside the refinement, the tiles and the assembly): the seams' geometric
+  mismatch.
 - **assemble** (one task): the tiles written in order into the mosaic COG and its index by the mosaic's own writer
   (:func:`geoortho.mosaic.runner._render` with ``rendered=``), the seamlines, and the quality figures, replaced
-  together as ``geoortho mosaic`` replaces them.
+  together as ``geoortho mosaic`` replaces them; it does not wait for the seam measures, which
+  :func:`mosaic_result` (the last task) joins to its result.
 
 The tiles and the seam labels are the ones ``geoortho mosaic`` renders in one process with the same ``seam_block``,
 so the mosaic is the same (tested); a resume after kill -9 refines and renders again only the blocks that had not
@@ -359,8 +361,8 @@ def measures(*, options, threads=None, deps=()):
 
 
 def assemble(*, out, options, threads=None, deps=()):
-    """The mosaic COG, its index and seamlines from the seams task, the seam measures and the tile blocks
-    (``deps``, in that order)."""
+    """The mosaic COG, its index and seamlines from the seams task and the tile blocks (``deps``, in that order);
+    the seam measures are joined to its result by :func:`mosaic_result`."""
     from ..atomic import output_set
     from ..mosaic.quality import sole_source
     from ..mosaic.engine import render_tiles
@@ -376,7 +378,7 @@ def assemble(*, out, options, threads=None, deps=()):
             paths = [s.path for s in oset.sources]
             with output_set():
                 unseen = _render(oset, p, config, output, index_path, workers=threads or 1, qset=qset,
-                                 rendered=_rendered(deps[2:], render_tiles(oset.grid.shape, int(config.tile_size)),
+                                 rendered=_rendered(deps[1:], render_tiles(oset.grid.shape, int(config.tile_size)),
                                                     oset, len(p.bands)))
                 write_seamlines(seamlines_path, polygons_from_labels(p.labels, p.seam_grid.transform),
                                 oset.grid.crs, paths)
@@ -384,7 +386,6 @@ def assemble(*, out, options, threads=None, deps=()):
                                   p.correction.gain, p.correction.offset, seen_by_no_image=unseen,
                                   quality_layers=deps[0].get("quality_layers") or [None] * len(paths))
             result.sole_source = sole_source(p.labels, p.layers, paths, _preference(config, None, qset))
-            result.mismatch = deps[1]["seam_mismatch_m"]
             result.visibility = _visibility(output, p)
         finally:
             close(loaded)
@@ -392,6 +393,13 @@ def assemble(*, out, options, threads=None, deps=()):
 
     d = result.describe()
     return {"outputs": [d["mosaic"], d["index"], d["seamlines"]], **d, "stac": stac_item(d["mosaic"], "orthomosaic")}
+
+
+def mosaic_result(*, threads=None, deps=()):
+    """The mosaic's result: the assembly's (``deps[0]``) with the seam measures' (``deps[1]``) geometric mismatch,
+    as ``geoortho mosaic`` describes its mosaic."""
+    assembly, measured = deps
+    return {**assembly, "seam_mismatch_m": measured["seam_mismatch_m"]}
 
 
 def in_one_process(*, out, dsm, options, threads=None, deps=()):
@@ -415,7 +423,7 @@ def in_one_process(*, out, dsm, options, threads=None, deps=()):
                     deps=[s, r]) for k in range(n)]
     try:
         m = measures(options=options, deps=[s])
-        return assemble(out=out, options=options, threads=threads, deps=[s, m, *blocks])
+        return mosaic_result(deps=[assemble(out=out, options=options, threads=threads, deps=[s, *blocks]), m])
     finally:
         for b in blocks:
             if os.path.exists(b["path"]):
