@@ -120,10 +120,12 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
             ("tiles", last["tiles"] - last["seams"]), ("assembly", last["mosaic"] - last["tiles"]),
             ("client", wall - (last["mosaic"] - last["start"]))]
     busy = sum(v for k, v in r.seconds.items() if k not in ("plan", "total"))
+    stac = sum(v.get("seconds", 0.0) for v in r.results.values() if "written" in v)
     return {"wall": wall, **{f"{k}_wall": v for k, v in ends}, "plan": r.seconds.get("plan", 0.0),
             "occupancy": busy / (workers * wall), "client_cpu": cpu1 - cpu0,
             "worker_cpu": sum(workers1[w] - workers0[w] for w in workers1),
             "ortho": r.seconds.get("ortho", 0.0), "mosaic": r.seconds.get("seams", 0.0) + r.seconds.get("mosaic", 0.0),
+            "stac": stac,
             "peak_worker_bytes": max(peaks.values()), "tasks": len(r.ran)}
 
 
@@ -213,7 +215,8 @@ def main():
                   f"s, seams {w['seams_wall']:.1f} s (their plan {w['seam_plan_wall']:.1f} s, refinement "
                   f"{w['refine_wall']:.1f} s), tiles {w['tiles_wall']:.1f} s, assembly {w['assembly_wall']:.1f} s, "
                   f"in the client before and after the tasks {w['client_wall']:.1f} s); "
-                  f"{w['tasks']:.0f} tasks ({w['ortho']:.1f} task-s of orthos, {w['mosaic']:.1f} of mosaic); CPU "
+                  f"{w['tasks']:.0f} tasks ({w['ortho']:.1f} task-s of orthos, {w['mosaic']:.1f} of mosaic, "
+                  f"{w['stac']:.1f} of the orthos' STAC items); CPU "
                   f"{w['worker_cpu']:.1f} s in the workers, {w['client_cpu']:.1f} s in the client and scheduler; "
                   f"peak worker RSS {w['peak_worker_bytes'] / 2**20:.0f} MB")
         print("parallel efficiency T1 / (2 T2) on 2 workers (goal >= 0.8):")
@@ -229,7 +232,8 @@ def main():
               "changes least)")
         print(f"  ortho task time on 2 workers / on 1: {walls[2]['ortho'] / walls[1]['ortho']:.2f} (1.0 when each "
               "worker has a core of its own; above it, the workers shared the cores with other work)")
-        r = (walls[2]["ortho"] + walls[2]["mosaic"]) / (walls[1]["ortho"] + walls[1]["mosaic"])
+        r = (walls[2]["ortho"] + walls[2]["mosaic"] + walls[2]["stac"]) / (walls[1]["ortho"] + walls[1]["mosaic"]
+                                                                          + walls[1]["stac"])
         print(f"  whole job = (occupancy 2 / occupancy 1) / (task time 2 / task time 1) = "
               f"{walls[2]['occupancy'] / walls[1]['occupancy']:.2f} / {r:.2f} (an identity: the first the graph's "
               "and the scheduler's part, the second what the two workers' sharing of the machine cost their tasks)")
@@ -241,10 +245,11 @@ def main():
         print(f"plan {a.plan_images} images: {dt:.1f} s, peak {peak / 2**30:.2f} GB (goal < 30 s, < 2 GB)")
         job = job_file(work, block, 2, mosaic=False)
         r = resume_after_kill(job, work / "out-kill", a.images)
-        redone = r["redone"] - (a.images - r["journalled_before_kill"])
+        total = r["cached"] + r["redone"]  # the orthos and the STAC tasks of their items
         print(f"resume after kill -9: {r['journalled_before_kill']} tasks journalled before the kill, "
-              f"{r['cached']} reused, {r['redone']} not finished ran, {redone} finished ones redone (of "
-              f"{a.images}); resume took {r['resume_wall']:.1f} s")
+              f"{r['cached']} reused, {r['redone']} not finished ran, "
+              f"{r['journalled_before_kill'] - r['cached']} finished ones redone (of {total}: {a.images} orthos "
+              f"and {total - a.images} STAC tasks); resume took {r['resume_wall']:.1f} s")
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
 
 
