@@ -84,6 +84,15 @@ def _quick_exit():
     return QuickExit()
 
 
+#: Dask's own monitoring, slowed for the LocalCluster: the workers' statistical profiler (a stack sample of every
+#: thread each 10 ms, for the dashboard's profile page: off), the event-loop tick (20 ms -> 1 s), the system monitor
+#: (0.5 -> 2 s) and the memory monitor (0.1 -> 1 s; the nannies run in the client's process). An idle two-worker
+#: cluster took 0.11 of a core with Dask's defaults, 0.015 with these: on a machine with a core per worker that
+#: time is taken from the tasks (the dashboard still shows the tasks, memory and CPU, at these intervals).
+QUIET_MONITORS = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                  "distributed.admin.system-monitor.interval": "2s", "distributed.worker.memory.monitor-interval": "1s"}
+
+
 @contextlib.contextmanager
 def client_for(scheduler: str | None, *, workers: int | None = None, security=None, scratch: str | None = None):
     """A Dask client: to ``scheduler`` when given, else to a new loopback-only LocalCluster (closed on exit) whose
@@ -111,6 +120,7 @@ def client_for(scheduler: str | None, *, workers: int | None = None, security=No
             "distributed.worker.daemon": False,  # tasks may start their own process pools
             "distributed.nanny.pre-spawn-environ": env,
             "distributed.admin.system-monitor.gil.enabled": False,
+            **QUIET_MONITORS,
             "distributed.logging.distributed": "error"}):
         # the scheduler's HTTP server (the dashboard where bokeh is installed, else /health and metrics) on a free
         # loopback port, never a fixed one another cluster may hold
