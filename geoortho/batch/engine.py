@@ -220,9 +220,8 @@ def _execute(client, tasks, journal, forced, emit, *, retries: int):
         futures[t.key] = f
         by_dask_key[f.key] = t
     try:
-        for f in as_completed(list(futures.values())):
+        for f, res in as_completed(list(futures.values()), with_results=True):  # results with the completions
             t = by_dask_key[f.key]
-            res = f.result()
             if "error" in res:
                 if res.get("skipped"):
                     continue
