@@ -121,11 +121,16 @@ def run_job(job: Path, out: Path, workers: int) -> dict:
             ("client", wall - (last["mosaic"] - last["start"]))]
     busy = sum(v for k, v in r.seconds.items() if k not in ("plan", "total"))
     stac = sum(v.get("seconds", 0.0) for v in r.results.values() if "written" in v)
+    kinds = {}  # task time by kind of task (a task's key is stage-name-digest)
+    for k, v in r.results.items():
+        name = k.split("-")[1].split("_")[0]
+        kind = {"stac": "STAC", "seam": "measures"}.get(name, "ortho" if k.startswith("ortho-") else name)
+        kinds[kind] = kinds.get(kind, 0.0) + float(v.get("seconds", 0.0))
     return {"wall": wall, **{f"{k}_wall": v for k, v in ends}, "plan": r.seconds.get("plan", 0.0),
             "occupancy": busy / (workers * wall), "client_cpu": cpu1 - cpu0,
             "worker_cpu": sum(workers1[w] - workers0[w] for w in workers1),
             "ortho": r.seconds.get("ortho", 0.0), "mosaic": r.seconds.get("seams", 0.0) + r.seconds.get("mosaic", 0.0),
-            "stac": stac,
+            "stac": stac, **{f"kind:{k}": v for k, v in kinds.items()},
             "peak_worker_bytes": max(peaks.values()), "tasks": len(r.ran)}
 
 
@@ -219,6 +224,8 @@ def main():
                   f"{w['stac']:.1f} of the orthos' STAC items); CPU "
                   f"{w['worker_cpu']:.1f} s in the workers, {w['client_cpu']:.1f} s in the client and scheduler; "
                   f"peak worker RSS {w['peak_worker_bytes'] / 2**20:.0f} MB")
+        print("task time by kind, 1 worker / 2 workers (s): " + ", ".join(
+            f"{k[5:]} {walls[1][k]:.1f} / {walls[2].get(k, 0.0):.1f}" for k in walls[1] if k.startswith("kind:")))
         print("parallel efficiency T1 / (2 T2) on 2 workers (goal >= 0.8):")
         for k, what in (("ortho_wall", "ortho stage"), ("refine_wall", "seam refinement"),
                         ("tiles_wall", "mosaic tiles"), ("wall", "whole job")):
