@@ -17,7 +17,7 @@ from setuptools import Extension, setup
 setup(ext_modules=[Extension("geoortho.mosaic._ndi", ["geoortho/mosaic/_ndi.c"], optional=True,
                              extra_compile_args=["-O3", "-ffp-contract=off"]),
                    Extension("geoortho.mosaic._cut", ["geoortho/mosaic/_cut.c"], optional=True,
-                             extra_compile_args=["-O3", "-ffp-contract=off"]),
+                             depends=["geoortho/mosaic/_maxflow.h"], extra_compile_args=["-O3", "-ffp-contract=off"]),
                    Extension("geoortho.ortho._native", ["geoortho/ortho/_native.c"], optional=True,
                              extra_compile_args=["-O3", "-fno-math-errno"]),
                    Extension("geoortho.ortho._visibility", ["geoortho/ortho/_visibility.c"], optional=True,

@@ -116,7 +116,7 @@ def test_the_extension_is_built_where_a_compiler_is():
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_zero_invalid_is_numpy_s_boolean_assignment(dtype, path, monkeypatch):
-    from geoortho.mosaic.inputs import zero_invalid
+    from geoortho.mosaic.arrays import zero_invalid
 
     rng = np.random.default_rng(2)
     if path == "numpy":

@@ -24,8 +24,8 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
+from .arrays import zero_invalid
 from .distance import edt32, nearest_indices
-from .inputs import zero_invalid
 
 MODES = ("none", "feather", "multiband")
 

@@ -41,8 +41,9 @@ from ..grid import GeoGrid
 from . import balance as _balance
 from . import seams as _seams
 from . import visible as _visible
+from .arrays import zero_invalid
 from .blend import BlendOptions, blend, labels_in
-from .inputs import OrthoSet, decimated, zero_invalid
+from .inputs import OrthoSet, decimated
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg
 

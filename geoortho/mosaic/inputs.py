@@ -30,11 +30,7 @@ from ..crs import as_crs, raster_crs
 from ..errors import ConfigError, GeoorthoWarning, InputFileError
 from ..grid import GeoGrid, check_size
 from ..raster import open_ungeoreferenced
-
-try:
-    from . import _ndi
-except ImportError:  # pragma: no cover - built without a C compiler
-    _ndi = None
+from .arrays import zero_invalid
 
 #: Below this fraction of the mosaic grid covered by the orthos' footprints, :class:`MosaicCoverageWarning` is given.
 MIN_COVERAGE = 0.25
@@ -286,21 +282,6 @@ def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
     data[(slice(None),) + sl] = block
     valid[sl] = ok
     return data, valid
-
-
-def zero_invalid(a: np.ndarray, valid: np.ndarray) -> None:
-    """``a[..., ~valid] = 0`` in place (``valid`` of the last axes' shape): +0.0 wherever ``valid`` is False, the same
-    bits. A loop of the C extension ``_ndi`` for a C-ordered float32/float64 array (numpy's boolean index costs ten
-    times as much, a tenth of a second over a small mosaic's plan), else numpy's assignment itself (also with
-    ``GEOORTHO_NATIVE=0``)."""
-    valid = np.asarray(valid)
-    if (_ndi is not None and os.environ.get("GEOORTHO_NATIVE", "1") != "0" and a.dtype in (np.float32, np.float64)
-            and a.flags.c_contiguous and a.flags.writeable and valid.dtype == np.bool_ and valid.size
-            and a.shape[a.ndim - valid.ndim:] == valid.shape):
-        v = np.ascontiguousarray(valid)
-        _ndi.zero_invalid(a, v.view(np.uint8), a.size // v.size, v.size, a.dtype.itemsize)
-        return
-    a[(Ellipsis, ~valid)] = 0
 
 
 def _read_warped(s: OrthoSource, window: GeoGrid, resampling):

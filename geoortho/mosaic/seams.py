@@ -27,9 +27,9 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import filters  # scipy.ndimage's values, without importing SciPy
+from .arrays import zero_invalid
 from .distance import edt64, nearest_indices
 from .expansion import FeatureStack, _mean_abs, cut, edge_costs  # noqa: F401 (the cut's API, here)
-from .inputs import zero_invalid
 
 
 

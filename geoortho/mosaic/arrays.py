@@ -1,0 +1,30 @@
+"""Small array steps of the mosaic in the C extension ``geoortho.mosaic._ndi``, each numpy's own result to the bit,
+with numpy's expression as the fallback (no C compiler at install, or ``GEOORTHO_NATIVE=0``). No OpenCV, no SciPy:
+:mod:`.inputs` imports it.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+try:
+    from . import _ndi
+except ImportError:  # pragma: no cover - built without a C compiler
+    _ndi = None
+
+
+def zero_invalid(a: np.ndarray, valid: np.ndarray) -> None:
+    """``a[..., ~valid] = 0`` in place (``valid`` of the last axes' shape): +0.0 wherever ``valid`` is False, the same
+    bits. A loop of the C extension ``_ndi`` for a C-ordered float32/float64 array (numpy's boolean index costs ten
+    times as much, a tenth of a second over a small mosaic's plan), else numpy's assignment itself (also with
+    ``GEOORTHO_NATIVE=0``)."""
+    valid = np.asarray(valid)
+    if (_ndi is not None and os.environ.get("GEOORTHO_NATIVE", "1") != "0" and a.dtype in (np.float32, np.float64)
+            and a.flags.c_contiguous and a.flags.writeable and valid.dtype == np.bool_ and valid.size
+            and a.shape[a.ndim - valid.ndim:] == valid.shape):
+        v = np.ascontiguousarray(valid)
+        _ndi.zero_invalid(a, v.view(np.uint8), a.size // v.size, v.size, a.dtype.itemsize)
+        return
+    a[(Ellipsis, ~valid)] = 0
