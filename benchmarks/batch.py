@@ -4,7 +4,8 @@
     .venv/bin/python benchmarks/batch.py --images 40 --plan-images 2000 --repeat 1   # a quick look
     .venv/bin/python benchmarks/batch.py --repeat 1 --scene /tmp/block200   # render the block once, reuse it after
 
-Figures (medians of ``--repeat`` runs; the machine's load average is printed, since it is shared):
+Figures (medians of ``--repeat`` runs, one and two workers in turn; the machine's load average is printed, since it
+is shared):
 
 - ``wall 1 worker`` / ``wall 2 workers``: the job (orthos of every image, the seams, the mosaic's tile blocks and
   their assembly) on a LocalCluster of one and of two worker processes, each stage's wall time, and the parallel
@@ -211,10 +212,14 @@ def main():
 
         warm = load_job(job_file(work, block, 1))  # the client's imports and plugins, before any clock
         build_graph(warm, make_plan(warm), work / "warm", version=__version__)
+        runs = {1: [], 2: []}
+        for k in range(a.repeat):  # one and two workers in turn, so a shared machine's load drifts over both
+            for workers in (1, 2):
+                runs[workers].append(run_job(job_file(work, block, workers), work / f"out-{workers}", workers))
+                print(f"  run {k + 1} on {workers} worker(s): {runs[workers][-1]['wall']:.1f} s (load average "
+                      f"{os.getloadavg()[0]:.2f})", flush=True)
         for workers in (1, 2):
-            job = job_file(work, block, workers)
-            runs = [run_job(job, work / f"out-{workers}", workers) for _ in range(a.repeat)]
-            walls[workers] = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+            walls[workers] = {k: statistics.median(r[k] for r in runs[workers]) for k in runs[workers][0]}
             w = walls[workers]
             print(f"wall {workers} worker(s): {w['wall']:.1f} s (plan {w['plan']:.1f} s, orthos {w['ortho_wall']:.1f} "
                   f"s, seams {w['seams_wall']:.1f} s (their plan {w['seam_plan_wall']:.1f} s, refinement "
