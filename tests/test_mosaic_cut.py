@@ -178,3 +178,25 @@ def test_footprint_centre_and_float32_opening_give_the_same_values():
     for window in (9, 40):
         assert np.array_equal(seams.height_above_ground(dsm, window),
                               seams.height_above_ground(dsm.astype(np.float64), window))
+
+
+@pytest.mark.parametrize("band_px", [0.0, 1.0, 1.4142135623730951, 3.0, 5.0, 12.345, 24.0, 48.0, 100.5, 3000.0])
+def test_the_seam_band_from_float32_distances_is_the_float64_one(band_px):
+    from geoortho.mosaic.distance import edt64
+
+    rng = np.random.default_rng(int(band_px * 10) % 1000)
+    for shape in [(40, 60), (257, 130)]:
+        labels = np.zeros(shape, np.int32)
+        for k in range(1, 5):
+            r, c = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+            labels[r:r + rng.integers(5, 90), c:c + rng.integers(5, 90)] = k
+        labels[rng.random(shape) < 0.01] = -1
+        coverage = rng.integers(1, 4, shape).astype(np.int16)
+        b = seams.label_boundaries(labels)
+        want = (edt64(~b) <= band_px) & (coverage >= 2)
+        assert np.array_equal(seams.seam_band(labels, coverage, band_px), want)
+    a = rng.normal(0, 5, (37, 52)).astype(np.float32)
+    h2, w2 = 19, 26
+    p = np.full((2 * h2, 2 * w2), -np.inf, np.float32)
+    p[:37, :52] = a
+    assert np.array_equal(seams._half_max(a), p.reshape(h2, 2, w2, 2).max(axis=(1, 3)))

@@ -21,6 +21,7 @@ Label arrays are int32 with ``-1`` where no image is valid. Shapes are ``(rows, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ import numpy as np
 from ..errors import ConfigError
 from . import filters  # scipy.ndimage's values, without importing SciPy
 from .arrays import zero_invalid
-from .distance import edt64, nearest_indices
+from .distance import edt32, edt64, nearest_indices
 from .expansion import FeatureStack, _mean_abs, cut, edge_costs  # noqa: F401 (the cut's API, here)
 
 
@@ -161,8 +162,28 @@ def seam_band(labels: np.ndarray, coverage: np.ndarray, band_px: float) -> np.nd
     b = label_boundaries(labels)
     if not b.any():
         return b
-    d = edt64(~b)
-    return (d <= band_px) & (coverage >= 2)
+    t = band_threshold(band_px)
+    d = edt64(~b) if t is None else edt32(~b)
+    return (d <= (band_px if t is None else t)) & (coverage >= 2)
+
+
+def band_threshold(band_px: float):
+    """The float32 ``t`` for which ``edt32(mask) <= t`` is exactly ``edt64(mask) <= band_px`` (None beyond 2048 px).
+
+    ``edt64`` is ``sqrt(n)`` of the integer squared distance ``n``, ``edt32`` its correctly rounded float32, a strictly
+    increasing function of ``n`` under 2048 px; so both tests select ``n <= n_max``, the largest ``n`` with
+    ``sqrt(n) <= band_px``, and ``t`` is ``edt32``'s value there: the float64 distances (and their conversion, a third
+    of the band's time) are not needed.
+    """
+    b = float(band_px)
+    if not 0.0 <= b < 2048.0:
+        return None
+    n = math.floor(b * b)
+    while math.sqrt(n + 1) <= b:
+        n += 1
+    while n > 0 and math.sqrt(n) > b:
+        n -= 1
+    return np.float32(math.sqrt(n))
 
 
 def height_above_ground(dsm: np.ndarray, ground_window_px: int) -> np.ndarray:
@@ -258,7 +279,8 @@ def _half_max(a: np.ndarray) -> np.ndarray:
     H2, W2 = -(-a.shape[0] // 2), -(-a.shape[1] // 2)
     p = np.full((2 * H2, 2 * W2), -np.inf, np.float32)
     p[: a.shape[0], : a.shape[1]] = a
-    return p.reshape(H2, 2, W2, 2).max(axis=(1, 3))
+    # the 2 x 2 blocks' maxima by slices (a maximum selects: reshape(...).max(axis=(1, 3))'s values, 5x faster)
+    return np.maximum(np.maximum(p[0::2, 0::2], p[0::2, 1::2]), np.maximum(p[1::2, 0::2], p[1::2, 1::2]))
 
 
 def valid_or(labels, layers, fallback):
