@@ -84,8 +84,9 @@ def test_cancel_of_many_removes_what_the_job_added(block, tmp_path):
         run_alg("orthorectifymany", {"FOLDER": str(block / "images"), "PATTERN": "IMG_00[01].tif", **dem(block),
                                      "RESOLUTION": 0.05, "WORKERS": 1, "OUTPUT": str(out)}, feedback)
     assert "--overwrite" in feedback.commands[0]
-    assert any(line.startswith("batch: 2 tasks (ortho 2)") for line in feedback.info)
-    assert 50 <= max(feedback.progress) < 100
+    # the two orthos and the task writing their STAC items (stage report)
+    assert any(line.startswith("batch: 3 tasks (ortho 2, report 1)") for line in feedback.info)
+    assert 30 <= max(feedback.progress) < 100
     assert os.listdir(out) == ["notes.txt"] and os.listdir(tmp_path) == ["job"]
 
 

@@ -75,7 +75,7 @@ def test_orthorectify_many_the_pair(pleiades, tmp_path):
     assert ds[0]["epsg"] == "32740" and ds[0]["geotransform"][1] == 1.0
     for path in result["ORTHOS"]:
         assert_same_raster(path, tmp_path / "cli" / os.path.basename(path))
-    assert feedback.progress == [50.0, 100.0]
+    assert feedback.progress == [33.33, 66.67, 100.0]  # the two orthos, then their STAC items' task
 
 
 def test_adjust_the_pair(pleiades, tmp_path):
