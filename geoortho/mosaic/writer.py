@@ -2,8 +2,8 @@
 
 :func:`tile_products` is one tile as it is written (the mosaic's bands in the orthos' type, the mask, the index);
 :func:`_render` renders them on the workers and writes them in order into an intermediate (:func:`_intermediate`:
-GDAL's memory for a mosaic of at most :data:`SMALL_MOSAIC_PX` pixels, a DEFLATE-tiled scratch file beside the output
-otherwise), which GDAL's COG driver copies into the outputs (overviews computed there; the same bytes either way).
+GDAL's memory for a mosaic of at most :data:`SMALL_MOSAIC_PX` pixels, an uncompressed tiled scratch file beside the
+output otherwise), which GDAL's COG driver copies into the outputs (overviews computed there; the same bytes either way).
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from .inputs import GDAL_IO
 from .parallel import ordered_map
 from .visible import mark_unseen, unseen_code, unseen_summary
 
-#: Up to this many mosaic pixels, freed arrays are left to glibc's defaults: every array a mosaic this small makes is
-#: freed by the end, while :func:`~geoortho.mosaic.parallel.return_freed_memory`'s fixed mmap threshold costs a page
-#: fault per page of every large array (0.3 s of system time on a 0.4 Mpx mosaic, more than its whole render).
+#: Up to this many mosaic pixels, freed arrays are left to glibc's defaults (every array a mosaic this small makes is
+#: freed by the end); beyond, :func:`~geoortho.mosaic.parallel.return_freed_memory` fixes glibc's thresholds so the
+#: heap stays bounded by the tiles in flight.
 SMALL_MOSAIC_PX = 4_000_000
 
 
@@ -84,8 +84,8 @@ def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, ind
     with contextlib.ExitStack() as stack:
         tmp_m = stack.enter_context(_intermediate(output, small))
         tmp_i = None if index_path is None else stack.enter_context(_intermediate(index_path, small))
-        with rasterio.open(tmp_m, "w", count=len(p.bands), dtype=oset.dtype, **_compressed(common, small)) as dm, \
-                _maybe_open(tmp_i, count=1, dtype=idx_dtype, nodata=idx_nodata, **_compressed(common, small)) as di:
+        with rasterio.open(tmp_m, "w", count=len(p.bands), dtype=oset.dtype, **common) as dm, \
+                _maybe_open(tmp_i, count=1, dtype=idx_dtype, nodata=idx_nodata, **common) as di:
             _describe_bands(dm, di, oset, p)
             if progress:
                 progress("render", 0, len(tiles))
@@ -112,8 +112,10 @@ def _render(oset, p: engine.Plan, config: engine.MosaicConfig, output: Path, ind
 @contextlib.contextmanager
 def _intermediate(path: Path, in_memory: bool):
     """Where the tiles go before the COG copy: an uncompressed GeoTIFF in GDAL's memory (``/vsimem/``) for a mosaic
-    of at most :data:`SMALL_MOSAIC_PX` pixels (no file written, no block compressed twice), else a DEFLATE-tiled
-    scratch file beside ``path`` (disk, not memory, bounds a large mosaic). The COG is the same, byte for byte."""
+    of at most :data:`SMALL_MOSAIC_PX` pixels (no file written), else a scratch file beside ``path`` (disk, not
+    memory, holds a large mosaic), also uncompressed: no block is compressed twice (DEFLATE there was a fifth of a
+    large mosaic's CPU: 21.1 -> 17.0 s on 24 Mpx; the scratch is the mosaic's raw size, bands x type size bytes per
+    pixel, and the index's). The COG is the same, byte for byte."""
     if not in_memory:
         with scratch(path, ".part.tif") as tmp:
             yield tmp
@@ -124,10 +126,6 @@ def _intermediate(path: Path, in_memory: bool):
     finally:
         with contextlib.suppress(rasterio.errors.RasterioIOError):
             rasterio.shutil.delete(tmp, driver="GTiff")
-
-
-def _compressed(profile: dict, in_memory: bool) -> dict:
-    return profile if in_memory else {**profile, "compress": "deflate"}
 
 
 def _describe_bands(dm, di, oset, p: engine.Plan) -> None:
