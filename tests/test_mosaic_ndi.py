@@ -136,3 +136,26 @@ def test_zero_invalid_is_numpy_s_boolean_assignment(dtype, path, monkeypatch):
     want[:, ~valid] = 0
     zero_invalid(strided, valid)
     assert np.array_equal(strided, want)
+
+
+def test_labels_in_is_np_unique_s_non_negative_labels(path, monkeypatch):
+    """blend.labels_in through the extension's one pass (labels_present) and through numpy: np.unique's answer."""
+    from geoortho.mosaic import arrays
+    from geoortho.mosaic.blend import labels_in
+
+    if path == "numpy":
+        monkeypatch.setenv("GEOORTHO_NATIVE", "0")
+    rng = np.random.default_rng(3)
+    coherent = np.full((300, 400), -1, np.int32)
+    coherent[50:200, :150], coherent[200:, 100:] = 4, 1
+    cases = [np.full((5, 5), -1, np.int32), np.zeros((1, 1), np.int32), coherent,
+             rng.integers(-1, 7, (120, 130)).astype(np.int32),
+             rng.integers(-1, 70_000, (60, 50)).astype(np.int32),  # beyond the first 1024 labels: the table grows
+             rng.integers(-1, 3, (40, 90)).astype(np.int32)[:, ::3],  # not C-ordered
+             rng.integers(-1, 9, (30, 30)).astype(np.int64),  # another type: numpy's count
+             np.array([[3, -2, 5]], np.int32)]  # below -1: np.unique
+    for labels in cases:
+        assert labels_in(labels) == [int(i) for i in np.unique(labels) if i >= 0]
+    if path == "native":
+        assert arrays.labels_present(coherent) == [1, 4]
+        assert arrays.labels_present(np.array([-2, 1], np.int32)) is None

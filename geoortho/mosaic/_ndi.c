@@ -391,11 +391,91 @@ static PyObject *py_zero_invalid(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* labels_present(labels): the labels >= 0 present in a C-ordered int32 buffer, ascending, as a list (np.unique's
+ * answer for a label raster: -1 for none, small non-negative labels); None when a label is below -1 (the caller
+ * sorts instead). One pass marking a byte per label, without numpy's conversion of every pixel to intp. */
+static PyObject *py_labels_present(PyObject *self, PyObject *args)
+{
+    PyObject *obj, *out = NULL;
+    Py_buffer b;
+    int status = 0; /* 1: a label below -1, 2: no memory */
+    int32_t hi = -1;
+    size_t cap = 1024;
+    uint8_t *seen;
+
+    if (!PyArg_ParseTuple(args, "O", &obj))
+        return NULL;
+    if (PyObject_GetBuffer(obj, &b, PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    if (b.len % 4) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "labels: a buffer of 4-byte integers expected");
+        return NULL;
+    }
+    seen = calloc(cap, 1);
+    if (seen == NULL) {
+        PyBuffer_Release(&b);
+        return PyErr_NoMemory();
+    }
+    Py_BEGIN_ALLOW_THREADS
+    {
+        const int32_t *l = b.buf;
+        Py_ssize_t n = b.len / 4;
+        for (Py_ssize_t p = 0; p < n; p++) {
+            int32_t v = l[p];
+            if (v < 0) {
+                if (v < -1) {
+                    status = 1;
+                    break;
+                }
+                continue;
+            }
+            if ((size_t)v >= cap) {
+                size_t ncap = cap * 2 > (size_t)v + 1 ? cap * 2 : (size_t)v + 1;
+                uint8_t *g = realloc(seen, ncap);
+                if (g == NULL) {
+                    status = 2;
+                    break;
+                }
+                memset(g + cap, 0, ncap - cap);
+                seen = g;
+                cap = ncap;
+            }
+            seen[v] = 1;
+            if (v > hi)
+                hi = v;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&b);
+    if (status == 2) {
+        free(seen);
+        return PyErr_NoMemory();
+    }
+    if (status == 1) {
+        free(seen);
+        Py_RETURN_NONE;
+    }
+    out = PyList_New(0);
+    for (int32_t v = 0; out != NULL && v <= hi; v++) {
+        if (seen[v]) {
+            PyObject *x = PyLong_FromLong(v);
+            if (x == NULL || PyList_Append(out, x) < 0)
+                Py_CLEAR(out);
+            Py_XDECREF(x);
+        }
+    }
+    free(seen);
+    return out;
+}
+
 static PyMethodDef methods[] = {
     {"feature_transform", py_feature_transform, METH_VARARGS,
      "feature_transform(mask_u8, rows, cols, out_int32): nearest zero pixel of every pixel (SciPy's tie-breaking)."},
     {"zero_invalid", py_zero_invalid, METH_VARARGS,
      "zero_invalid(a, mask_u8, bands, pixels, itemsize): a[:, ~mask] = 0 for a C-ordered float array."},
+    {"labels_present", py_labels_present, METH_VARARGS,
+     "labels_present(int32_labels): the labels >= 0 present, ascending (a list); None if one is below -1."},
     {"line_filter", py_line_filter, METH_VARARGS,
      "line_filter(in, out, rows, cols, axis, is_double, kind, size): SciPy's uniform (0), [-1,0,1] (1) or [1,2,1] "
      "(2) filter of every line along axis, mode reflect."},

@@ -28,3 +28,12 @@ def zero_invalid(a: np.ndarray, valid: np.ndarray) -> None:
         _ndi.zero_invalid(a, v.view(np.uint8), a.size // v.size, v.size, a.dtype.itemsize)
         return
     a[(Ellipsis, ~valid)] = 0
+
+
+def labels_present(labels: np.ndarray) -> list[int] | None:
+    """The labels >= 0 in an int32 label raster (-1 for none), ascending, by one pass of the C extension ``_ndi``
+    (numpy's bincount converts every pixel to intp first: five times as long); None when there is no extension
+    (or ``GEOORTHO_NATIVE=0``), another type or a label below -1: the caller computes it with numpy."""
+    if _ndi is None or os.environ.get("GEOORTHO_NATIVE", "1") == "0" or labels.dtype != np.int32:
+        return None
+    return _ndi.labels_present(np.ascontiguousarray(labels))

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
-from .arrays import zero_invalid
+from .arrays import labels_present, zero_invalid
 from .distance import edt32, nearest_indices
 
 MODES = ("none", "feather", "multiband")
@@ -85,6 +85,9 @@ def labels_in(labels: np.ndarray) -> list[int]:
     answer by one counting pass instead of a sort."""
     if labels.size == 0:
         return []
+    fast = labels_present(labels)
+    if fast is not None:
+        return fast
     if labels.min() < -1:  # not a label raster as the engine makes them: sort
         return [int(i) for i in np.unique(labels) if i >= 0]
     counts = np.bincount(labels.ravel() + 1, minlength=1)

@@ -431,10 +431,11 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
             ly = plan_.layer(s.index)
             lr = np.clip(rr[sl[0]] - ly.row_off, 0, ly.shape[0] - 1)
             lc = np.clip(cc[sl[1]] - ly.col_off, 0, ly.shape[1] - 1)
-            cost = np.where(patch[1], ly.nadir[lr[:, None], lc[None, :]], np.inf)
+            # two 1-D takes: the same gather as nadir[lr[:, None], lc[None, :]], several times faster
+            cost = np.where(patch[1], ly.nadir.take(lr, axis=0).take(lc, axis=1), np.inf)
             better = cost < best[sl]
-            best[sl][better] = cost[better]
-            fallback[sl][better] = s.index
+            np.copyto(best[sl], cost, where=better)
+            np.copyto(fallback[sl], s.index, where=better)
 
     # the labelled sources first; the others only if some pixel needs a fallback
     take([s for s in near if s.index in present])
