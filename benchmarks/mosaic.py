@@ -33,14 +33,8 @@ Figures, every output brought onto the same grid:
   one global gain and offset (the radiometric level no overlap can observe), and ``vis_truth``, the step measured
   against the truth.
 
-Large cases (``--scene large``, :mod:`geoortho.mosaic.largescene`): layouts of 1650-pixel orthos with 22 % overlap,
-their own gains and offsets, over a procedural truth (3 x 4 orthos: 24 Mpx; 11 x 11: 121 orthos, 213 Mpx), written
-as tiled GeoTIFFs in the temporary folder (or ``--keep DIR``, reused when present). ``geoortho mosaic`` runs as a
-child process (multiband, gain, graph-cut seams, every core); reported: wall and CPU time, the child's peak RSS
-(``wait4``), and, over 24 windows of 1024 px read back from the mosaic and its index, the RMSE against the truth
-after one global gain and offset and the seam visibility against the truth, and the peak RSS reached by the end of
-each stage (plan, seam refinement, render, the rest: overviews, index, seamlines). One run each (minutes); the load
-average is printed, the machine's 2 cores being shared.
+Large cases (``--scene large``): :mod:`mosaic_large` (bounded memory at 24 and 213 Mpx, and
+``otbcli_Mosaic`` on the same orthos in the same run).
 """
 
 from __future__ import annotations
@@ -70,6 +64,7 @@ from geoortho.mosaic import mosaic, seams  # noqa: E402
 from geoortho.mosaic.inputs import open_orthos  # noqa: E402
 from geoortho.mosaic.quality import effective_labels, fitted_sources, seam_visibility  # noqa: E402
 from geoortho.mosaic.testscene import make_block  # noqa: E402
+from mosaic_large import bench_large  # noqa: E402
 
 DATA = Path(os.environ.get("GEOORTHO_TEST_DATA", ROOT.parent / "shared" / "data"))
 
@@ -396,113 +391,6 @@ def pictures(directory: Path, work: Path, scene_syn, scene_pl):
                                              index(r.index_path)), "seams on buildings: nadir (blue), cut+DSM (red)")],
                              axis=1)
         save(directory / "mosaic-synthetic.png", np.concatenate([top, bot], axis=0), width=1100)
-
-
-def run_child(cmd, stages=None):
-    """Run ``cmd``; wall time, CPU time and peak RSS (MB) of the child process.
-
-    With a dict ``stages``, the child's progress lines (standard error) are followed and its peak RSS so far
-    (``VmHWM``) sampled every 0.2 s: ``stages[stage]`` is the peak reached by the end of each stage ("plan" until
-    the first progress line, "seams", "render", then "end": overviews, index, seamlines), and the peak returned is
-    the largest of them (not wait4's ``ru_maxrss``, which includes this process's own peak: see below).
-    """
-    import threading
-
-    t = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE if stages is not None else
-                         subprocess.DEVNULL)
-    if stages is not None:
-        state = {"stage": "plan"}
-
-        def follow():
-            for line in p.stderr:
-                words = line.decode(errors="replace").split()
-                if len(words) > 3 and words[2] in ("seams", "render"):
-                    state["stage"] = words[2] if not (words[2] == "render" and words[3] == "100.0%") else "end"
-
-        def sample():
-            while p.poll() is None:
-                try:
-                    with open(f"/proc/{p.pid}/status") as f:
-                        hwm = next(int(x.split()[1]) / 1024 for x in f if x.startswith("VmHWM"))
-                    stages[state["stage"]] = max(stages.get(state["stage"], 0.0), hwm)
-                except (OSError, StopIteration):
-                    pass
-                time.sleep(0.2)
-
-        threads = [threading.Thread(target=follow, daemon=True), threading.Thread(target=sample, daemon=True)]
-        for th in threads:
-            th.start()
-    out = p.stdout.read()
-    _, status, ru = os.wait4(p.pid, 0)
-    p.returncode = os.waitstatus_to_exitcode(status)
-    if p.returncode:
-        raise SystemExit(f"{cmd[0]} failed with exit code {p.returncode}")
-    rss = ru.ru_maxrss / 1024
-    if stages:
-        # wait4's ru_maxrss is no measure here: Linux carries the spawning process's own high-water mark into the
-        # child's at exec, and this process holds the large scenes (it reported 1935 MB for a 213 Mpx mosaic whose
-        # own VmHWM was 570-588 MB, /usr/bin/time -v of the same command). The child's VmHWM, sampled every 0.2 s
-        # until it exits, is the peak.
-        rss = max(stages.values())
-    return time.perf_counter() - t, ru.ru_utime + ru.ru_stime, rss, out
-
-
-def large_scores(path, index_path, scene, windows=24, size=1024, seed=0):
-    """RMSE against the truth (one global gain and offset) and seam visibility against it, on sampled windows."""
-    from geoortho.mosaic.largescene import ORIGIN, RES, truth
-
-    rng = np.random.default_rng(seed)
-    ms, ts, vis, edges = [], [], [], []
-    with rasterio.open(path) as ds, rasterio.open(index_path) as di:
-        r_off = int(round((ORIGIN[1] - ds.transform.f) / RES))
-        c_off = int(round((ds.transform.c - ORIGIN[0]) / RES))
-        for _ in range(windows):
-            r0 = int(rng.integers(0, max(1, ds.height - size)))
-            c0 = int(rng.integers(0, max(1, ds.width - size)))
-            win = rasterio.windows.Window(c0, r0, min(size, ds.width), min(size, ds.height))
-            m = ds.read(1, window=win).astype(np.float64)
-            v = ds.read_masks(1, window=win) > 0
-            lab = di.read(1, window=win).astype(np.int64)
-            lab[lab == di.nodata] = -1
-            t = truth(r_off + r0, c_off + c0, m.shape[0], m.shape[1], scene.seed).astype(np.float64)
-            ms.append(m[v])
-            ts.append(t[v])
-            sv = seam_visibility(m[None], v, lab, reference=t[None])
-            if sv["edges"]:
-                vis.append(sv["mean"] * sv["edges"])
-                edges.append(sv["edges"])
-    m, t = np.concatenate(ms), np.concatenate(ts)
-    k = np.linalg.lstsq(np.stack([m, np.ones_like(m)], axis=1), t, rcond=None)[0]
-    rmse = float(np.sqrt(np.mean((m * k[0] + k[1] - t) ** 2)))
-    return rmse, float(sum(vis) / max(1, sum(edges)))
-
-
-def bench_large(work: Path, layouts, keep: Path | None):
-    from geoortho.mosaic.largescene import make_large_scene
-
-    print(f"\nLarge synthetic mosaics (geoortho mosaic as a child process, {os.cpu_count()} CPUs; one run each)")
-    print(f"{'case':28s} {'orthos':>6s} {'Mpx':>6s} {'gen s':>7s} {'wall s':>7s} {'cpu s':>7s} {'peak MB':>8s} "
-          f"{'rmse':>6s} {'vis_truth':>9s} {'load':>5s}")
-    for layout in layouts:
-        d = (keep or work) / f"large_{layout[0]}x{layout[1]}"
-        t = time.perf_counter()
-        scene = make_large_scene(d, layout=layout)
-        gen = time.perf_counter() - t
-        out = work / f"large_{layout[0]}x{layout[1]}.tif"
-        cmd = [sys.executable, "-c", "from geoortho.cli import script_main; script_main()", "mosaic", *scene.paths,
-               "-o", str(out), "--no-quality"]
-        stages = {}
-        wall, cpu, rss, _ = run_child(cmd, stages)
-        rmse, vis = large_scores(out, Path(f"{out.with_suffix('')}.index.tif"), scene)
-        load = os.getloadavg()[0]
-        print(f"{f'{layout[0]}x{layout[1]} orthos of 1650 px':28s} {len(scene.orthos):6d} {scene.megapixels:6.0f} "
-              f"{gen:7.1f} {wall:7.1f} {cpu:7.1f} {rss:8.0f} {rmse:6.2f} {vis:9.2f} {load:5.1f}", flush=True)
-        print("    peak RSS by the end of each stage (MB): "
-              + ", ".join(f"{k} {v:.0f}" for k, v in stages.items()), flush=True)
-        for f in (out, Path(f"{out.with_suffix('')}.index.tif"), Path(f"{out.with_suffix('')}.seamlines.gpkg")):
-            if f.exists():
-                f.unlink()
 
 
 def main(argv=None):
