@@ -15,6 +15,7 @@ index gives the seams; OTB writes none) and the peak RSS reached by the end of e
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -183,11 +184,13 @@ def bench_large(work: Path, layouts, keep: Path | None):
         cmd = [sys.executable, "-c", "from geoortho.cli import script_main; script_main()", "mosaic", *scene.paths,
                "-o", str(out), "--no-quality"]
         stages = {}
-        wall, cpu, rss, _ = run_child(cmd, stages)
+        wall, cpu, rss, report = run_child(cmd, stages)
         rmse, vis = large_scores(out, index, scene)
         _row(f"{case}: geoortho", len(scene.orthos), scene.megapixels, gen, wall, cpu, rss, rmse, vis)
         print("    peak RSS by the end of each stage (MB): "
               + ", ".join(f"{k} {v:.0f}" for k, v in stages.items()), flush=True)
+        print("    wall s by stage (the mosaic's report): " + ", ".join(
+            f"{k} {v:.1f}" for k, v in json.loads(report).get("seconds", {}).items()), flush=True)
         _unlink(out, index, Path(f"{out.with_suffix('')}.seamlines.gpkg"))
         if otb:
             o = work / f"otb_{layout[0]}x{layout[1]}.tif"
