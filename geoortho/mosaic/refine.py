@@ -22,6 +22,7 @@ import rasterio
 from rasterio.windows import Window
 
 from . import seams as _seams
+from .blend import labels_in
 from .distance import nearest_indices
 from .engine import read_patch
 from .inputs import GDAL_IO
@@ -111,7 +112,7 @@ def _nadir_up(ly: _seams.Layer, rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
     """A seam-grid layer's nadir cost at mosaic rows ``rr // f`` and columns ``cc // f`` (nearest, finite)."""
     r = np.clip(rr - ly.row_off, 0, ly.shape[0] - 1)
     c = np.clip(cc - ly.col_off, 0, ly.shape[1] - 1)
-    nadir = ly.nadir[r[:, None], c[None, :]]
+    nadir = ly.nadir.take(r, axis=0).take(c, axis=1)  # nadir[r[:, None], c[None, :]], by two 1-D takes
     bad = ~np.isfinite(nadir)
     if bad.all():
         return np.full(nadir.shape, 10.0, np.float32)
@@ -132,7 +133,7 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
     r1, c1 = min(grid.height, row_off + rows + m), min(grid.width, col_off + cols + m)
     labels = plan_.upsampled(r0, c0, r1, c1)
     rr, cc = np.arange(r0, r1) // f, np.arange(c0, c1) // f
-    present = set(np.unique(labels[labels >= 0]).tolist())
+    present = set(labels_in(labels))  # np.unique's labels >= 0, by one counting pass
     layers = []
     for s in orthos.overlapping(r0, c0, r1 - r0, c1 - c0):
         if s.index not in present:
@@ -149,7 +150,7 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
     for ly in layers:
         ly.data = None  # the features carry what the cut needs
     labels = _seams.valid_or(labels, layers, _seams.initial_labels(layers, labels.shape))
-    hag = None if plan_.hag is None else np.ascontiguousarray(plan_.hag[rr[:, None], cc[None, :]])
+    hag = None if plan_.hag is None else np.ascontiguousarray(plan_.hag.take(rr, axis=0).take(cc, axis=1))
     band = _seams.seam_band(labels, _seams.coverage_count(layers, labels.shape), f + 2.0)
     core = np.zeros(labels.shape, bool)
     core[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols] = True
