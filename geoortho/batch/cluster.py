@@ -104,6 +104,10 @@ def client_for(scheduler: str | None, *, workers: int | None = None, security=No
         if not str(scheduler).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             raise ConfigError(f"a scheduler address looks like tls://host:8786, got {scheduler!r}",
                               field="--scheduler")
+        if str(scheduler).startswith("tls://") and security is None and not dask.config.get(
+                "distributed.comm.tls.ca-file", None):
+            raise ConfigError(f"the scheduler {scheduler} needs TLS certificates: ca_file, cert and key in the job "
+                              "(or Dask's distributed.comm.tls configuration)", field="cluster.security")
         try:
             client = Client(scheduler, security=security, timeout="20s")
         except OSError as exc:
