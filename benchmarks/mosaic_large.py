@@ -7,10 +7,11 @@
 Each case (:mod:`geoortho.mosaic.largescene`: 1650-pixel orthos with 22 % overlap, their own gains and offsets,
 over a procedural truth) runs ``geoortho mosaic`` (multiband, gain, graph-cut seams, every core, ``--no-quality``)
 and then, where it is installed, ``otbcli_Mosaic -comp.feather large -nodata 0`` writing a DEFLATE-tiled GeoTIFF
-(OTB's default RAM budget and threads), each as a child process. Reported per tool: wall and CPU time, the child's
-peak RSS (the ``VmHWM`` of it and its child processes, summed, sampled every 0.2 s), and over 24 windows of 1024 px read back from the mosaic the RMSE
-against the truth after one global gain and offset; for geoortho also the seam visibility against the truth (its
-index gives the seams; OTB writes none) and the peak RSS reached by the end of each stage.
+(OTB's default RAM budget and threads), each as a child process. Reported per tool: wall and CPU time, the
+child's peak RSS (the ``VmHWM`` of it and its child processes, summed, sampled every 0.2 s), and over 24 windows of
+1024 px read back from the mosaic the RMSE against the truth after one global gain and offset; for geoortho also the
+seam visibility against the truth (its index gives the seams; OTB writes none), the peak RSS reached by the end of
+each stage and the wall time by stage.
 """
 
 from __future__ import annotations

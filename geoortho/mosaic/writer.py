@@ -3,7 +3,8 @@
 :func:`tile_products` is one tile as it is written (the mosaic's bands in the orthos' type, the mask, the index);
 :func:`_render` renders them on the workers and writes them in order into an intermediate (:func:`_intermediate`:
 GDAL's memory for a mosaic of at most :data:`SMALL_MOSAIC_PX` pixels, an uncompressed tiled scratch file beside the
-output otherwise), which GDAL's COG driver copies into the outputs (overviews computed there; the same bytes either way).
+output otherwise), which GDAL's COG driver copies into the outputs (overviews computed there; the same bytes either
+way).
 """
 
 from __future__ import annotations
