@@ -69,3 +69,34 @@ def write_job(folder: Path, job: dict, **over) -> Path:
     p = folder / "job.yaml"
     p.write_text(yaml.safe_dump(job))
     return p
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 now (the batch tests' separate Dask schedulers)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def stop_processes(procs) -> None:
+    """SIGTERM to each process, the last started first; killed after 20 s if it has not exited."""
+    import subprocess
+
+    for pr in procs[::-1]:
+        pr.terminate()
+    for pr in procs:
+        try:
+            pr.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            pr.kill()
+            pr.wait()
+
+
+def raster_digest(path) -> bytes:
+    """A raster's pixels and first band's mask, to compare two outputs."""
+    import rasterio
+
+    with rasterio.open(path) as ds:
+        return ds.read().tobytes() + ds.read_masks(1).tobytes()

@@ -7,7 +7,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -22,7 +21,7 @@ pytest.importorskip("distributed")
 from geoortho.batch import JobError, load_job, run  # noqa: E402
 from geoortho.batch.schema import defaults, schema_json  # noqa: E402
 from geoortho.cli import main  # noqa: E402
-from conftest import write_job  # noqa: E402
+from conftest import free_port, raster_digest, stop_processes, write_job  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GEOORTHO = [sys.executable, "-m", "geoortho.cli"] if not (Path(sys.executable).parent / "geoortho").exists() \
@@ -60,11 +59,6 @@ def _cli(capsys, *args) -> _Result:
         code = exc.code
     out, err = capsys.readouterr()
     return _Result(code, out, err)
-
-
-def _digest(path) -> bytes:
-    with rasterio.open(path) as ds:
-        return ds.read().tobytes() + ds.read_masks(1).tobytes()
 
 
 # --- the job file ------------------------------------------------------------------------------------------------
@@ -211,18 +205,18 @@ def test_ortho_task_equals_the_ortho_command(finished, scene, tmp_path):
                           resolution_m=res)
     with rasterio.open(ref) as r:
         assert r.bounds == pytest.approx(b)
-    assert _digest(ref) == _digest(first)
+    assert raster_digest(ref) == raster_digest(first)
 
 
 def test_resume_reruns_nothing_and_a_changed_option_only_its_dependants(finished):
     p, out, result, _ = finished
     again = run(load_job(p), out, resume=True)
     assert not again.ran and len(again.cached) == len(result.ran)
-    before = {f: _digest(f) for f in (out / "orthophotos").glob("*.tif")}
+    before = {f: raster_digest(f) for f in (out / "orthophotos").glob("*.tif")}
     changed = run(load_job(p, overrides={"mosaic": {"blend": "multiband"}}), out, resume=True)
     stages = sorted({k.split("-")[0] for k in changed.ran})
     assert stages == ["accuracy", "mosaic"], stages  # the tiles and their assembly, not the seams
-    assert {f: _digest(f) for f in (out / "orthophotos").glob("*.tif")} == before
+    assert {f: raster_digest(f) for f in (out / "orthophotos").glob("*.tif")} == before
 
 
 def test_existing_job_folder_needs_resume_or_overwrite(finished, capsys):
@@ -273,17 +267,11 @@ def test_the_default_cluster_keeps_its_scratch_files_in_a_folder_removed_at_exit
     assert not scratch.exists()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_job_on_separate_scheduler_and_worker_processes(scene, tmp_path):
     """As on a real cluster: `dask scheduler` and two `dask worker` processes, the job given --scheduler."""
     dask_exe = Path(sys.executable).parent / "dask"
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     procs = [subprocess.Popen([str(dask_exe), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
@@ -303,16 +291,9 @@ def test_job_on_separate_scheduler_and_worker_processes(scene, tmp_path):
         local = tmp_path / "local"
         run(load_job(_job(scene, local)), local / "out")
         for f in (local / "out" / "orthophotos").glob("*.tif"):
-            assert _digest(f) == _digest(tmp_path / "remote" / "out" / "orthophotos" / f.name)
+            assert raster_digest(f) == raster_digest(tmp_path / "remote" / "out" / "orthophotos" / f.name)
     finally:
-        for pr in procs[::-1]:
-            pr.terminate()
-        for pr in procs:
-            try:
-                pr.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                pr.kill()
-                pr.wait()
+        stop_processes(procs)
 
 
 def _wait_for(pred, timeout=300.0, step=0.2):
@@ -347,7 +328,7 @@ def test_kill_the_whole_job_then_resume(scene, tmp_path):
     clean = tmp_path / "clean"
     run(load_job(p), clean)
     for f in (clean / "orthophotos").glob("*.tif"):
-        assert _digest(f) == _digest(out / "orthophotos" / f.name)
+        assert raster_digest(f) == raster_digest(out / "orthophotos" / f.name)
     assert not [f for f in out.rglob("*") if ".geoortho-tmp-" in f.name]
 
 
@@ -375,7 +356,7 @@ def test_kill_a_worker_midway(scene, tmp_path):
     clean = tmp_path / "clean"
     run(load_job(p), clean)
     for f in (clean / "orthophotos").glob("*.tif"):
-        assert _digest(f) == _digest(tmp_path / "out" / "orthophotos" / f.name)
+        assert raster_digest(f) == raster_digest(tmp_path / "out" / "orthophotos" / f.name)
 
 
 def test_an_unreadable_image_stops_the_job_with_one_line(scene, tmp_path, capsys):
@@ -396,7 +377,7 @@ def test_an_unreadable_image_stops_the_job_with_one_line(scene, tmp_path, capsys
     for f in (tmp_path / "o").rglob("*"):
         assert ".geoortho-tmp-" not in f.name, f
         if f.suffix == ".tif":
-            _digest(f)
+            raster_digest(f)
 
 
 def test_ortho_of_several_images_equals_the_batch_orthos(scene, tmp_path, capsys):
@@ -412,7 +393,7 @@ def test_ortho_of_several_images_equals_the_batch_orthos(scene, tmp_path, capsys
     made = sorted((tmp_path / "many").glob("*.tif"))
     assert [f.name for f in made] == sorted(f"{Path(i).stem}.tif" for i in images)
     for f in made:
-        assert _digest(f) == _digest(tmp_path / "job" / "out" / "orthophotos" / f.name)
+        assert raster_digest(f) == raster_digest(tmp_path / "job" / "out" / "orthophotos" / f.name)
     again = _cli(capsys, "ortho", *images, "--outdir", tmp_path / "many", "--height", "100")
     assert again.exit_code == 2 and "--overwrite" in again.stderr and len(again.stderr.strip().splitlines()) == 1
     both = _cli(capsys, "ortho", *images, "-o", tmp_path / "x.tif", "--height", "100")

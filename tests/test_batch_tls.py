@@ -5,11 +5,9 @@ certificates, one line naming cluster.security and exit 2."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -17,17 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import write_job
+from conftest import free_port, raster_digest, stop_processes, write_job
 
 GEOORTHO = [sys.executable, "-m", "geoortho.cli"] if not (Path(sys.executable).parent / "geoortho").exists() \
     else [str(Path(sys.executable).parent / "geoortho")]
 DASK = Path(sys.executable).parent / "dask"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _certificate(folder: Path) -> dict:
@@ -48,13 +40,6 @@ def _job(scene, folder: Path, **over) -> Path:
     return write_job(folder, job, **over)
 
 
-def _digest(path: Path) -> str:
-    import rasterio
-
-    with rasterio.open(path) as ds:
-        return hashlib.sha256(ds.read().tobytes()).hexdigest()
-
-
 @pytest.fixture(scope="module")
 def scene(batch_block):
     return batch_block
@@ -65,7 +50,7 @@ def scene(batch_block):
 def test_job_over_tls_on_separate_scheduler_and_worker(scene, tmp_path):
     sec = _certificate(tmp_path / "tls")
     tls = ["--tls-ca-file", sec["ca_file"], "--tls-cert", sec["cert"], "--tls-key", sec["key"]]
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     procs = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                "--no-dashboard", *tls], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
@@ -102,13 +87,6 @@ def test_job_over_tls_on_separate_scheduler_and_worker(scene, tmp_path):
         orthos = sorted((local / "out" / "orthophotos").glob("*.tif"))
         assert len(orthos) == 2
         for f in orthos:
-            assert _digest(f) == _digest(tmp_path / "remote" / "out" / "orthophotos" / f.name)
+            assert raster_digest(f) == raster_digest(tmp_path / "remote" / "out" / "orthophotos" / f.name)
     finally:
-        for pr in procs[::-1]:
-            pr.terminate()
-        for pr in procs:
-            try:
-                pr.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                pr.kill()
-                pr.wait()
+        stop_processes(procs)
