@@ -141,7 +141,7 @@ def test_zero_invalid_is_numpy_s_boolean_assignment(dtype, path, monkeypatch):
 def test_labels_in_is_np_unique_s_non_negative_labels(path, monkeypatch):
     """blend.labels_in through the extension's one pass (labels_present) and through numpy: np.unique's answer."""
     from geoortho.mosaic import arrays
-    from geoortho.mosaic.blend import labels_in
+    from geoortho.mosaic.arrays import labels_in
 
     if path == "numpy":
         monkeypatch.setenv("GEOORTHO_NATIVE", "0")

@@ -61,7 +61,7 @@ def test_no_shortcut_changes_a_byte(block, tmp_path, monkeypatch):
 
 
 def test_labels_in_is_np_unique_of_the_labels():
-    from geoortho.mosaic.blend import labels_in
+    from geoortho.mosaic.arrays import labels_in
 
     rng = np.random.default_rng(1)
     for lab in (rng.integers(-1, 7, (30, 40)), np.full((5, 5), -1), np.zeros((0, 3), np.int64),

@@ -37,3 +37,17 @@ def labels_present(labels: np.ndarray) -> list[int] | None:
     if _ndi is None or os.environ.get("GEOORTHO_NATIVE", "1") == "0" or labels.dtype != np.int32:
         return None
     return _ndi.labels_present(np.ascontiguousarray(labels))
+
+
+def labels_in(labels: np.ndarray) -> list[int]:
+    """The labels >= 0 present in ``labels`` (small non-negative ints, -1 for none), ascending: ``np.unique``'s
+    answer by one counting pass instead of a sort."""
+    if labels.size == 0:
+        return []
+    fast = labels_present(labels)  # the C pass, where it is built
+    if fast is not None:
+        return fast
+    if labels.min() < -1:  # not a label raster as the engine makes them: sort
+        return [int(i) for i in np.unique(labels) if i >= 0]
+    counts = np.bincount(labels.ravel() + 1, minlength=1)
+    return np.flatnonzero(counts[1:]).tolist()

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
-from .arrays import labels_present, zero_invalid
+from .arrays import labels_in, zero_invalid
 from .distance import edt32, nearest_indices
 
 MODES = ("none", "feather", "multiband")
@@ -78,20 +78,6 @@ def _window(item, shape):
         return d, v, (slice(0, shape[0]), slice(0, shape[1]))
     d, v, (r, c) = item
     return d, v, (slice(r, r + v.shape[0]), slice(c, c + v.shape[1]))
-
-
-def labels_in(labels: np.ndarray) -> list[int]:
-    """The labels >= 0 present in ``labels`` (small non-negative ints, -1 for none), ascending: ``np.unique``'s
-    answer by one counting pass instead of a sort."""
-    if labels.size == 0:
-        return []
-    fast = labels_present(labels)
-    if fast is not None:
-        return fast
-    if labels.min() < -1:  # not a label raster as the engine makes them: sort
-        return [int(i) for i in np.unique(labels) if i >= 0]
-    counts = np.bincount(labels.ravel() + 1, minlength=1)
-    return np.flatnonzero(counts[1:]).tolist()
 
 
 def hard(images, labels):

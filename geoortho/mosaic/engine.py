@@ -41,8 +41,8 @@ from ..grid import GeoGrid
 from . import balance as _balance
 from . import seams as _seams
 from . import visible as _visible
-from .arrays import zero_invalid
-from .blend import BlendOptions, blend, labels_in
+from .arrays import labels_in, zero_invalid
+from .blend import BlendOptions, blend
 from .inputs import OrthoSet, decimated
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg

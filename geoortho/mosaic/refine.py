@@ -22,7 +22,7 @@ import rasterio
 from rasterio.windows import Window
 
 from . import seams as _seams
-from .blend import labels_in
+from .arrays import labels_in
 from .distance import nearest_indices
 from .engine import read_patch
 from .inputs import GDAL_IO
