@@ -385,3 +385,34 @@ def test_seam_visibility_sees_a_step_and_not_texture():
     assert quality.seam_visibility(scene, valid, lab, reference=scene)["mean"] < 1e-9
     eff = quality.effective_labels(hard[None], imgs)
     assert (eff[:, :45] == 0).all() and (eff[:, 55:] == 1).all()
+
+
+@pytest.mark.parametrize("levels", [3, 5])
+def test_multiband_halo_is_the_reach_of_a_pixels_blend(levels):
+    """A window with ``halo_px`` of context blends its centre as the whole image does (float32 rounding only), and
+    half that halo does not: the halo is what a pixel's blend depends on, neither more nor less."""
+    rng = np.random.default_rng(7)
+    shape = (520, 560)
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    centres = rng.uniform(0, 1, (7, 2)) * shape
+    lab = np.argmin([(yy - a) ** 2 + (xx - b) ** 2 for a, b in centres], axis=0).astype(np.int32)
+    smooth = ndimage.gaussian_filter(rng.normal(0, 30, (2,) + shape), (0, 6, 6))
+    images = {i: ((100 + 15 * i + smooth + rng.normal(0, 4, (2,) + shape)).astype(np.float32),
+                  np.ones(shape, bool)) for i in range(len(centres))}
+    opt = blend.BlendOptions("multiband", levels=levels)
+    assert opt.halo_px == 4 * 2 ** levels and opt.near_px < opt.halo_px
+    whole = blend.blend(images, lab, opt)
+    step = 2 ** levels
+    r0, c0, rows, cols = 209, 229, 100, 110  # a tile of the image's interior, its windows inside the image
+
+    def tiled(halo):
+        a0, b0 = (r0 - halo) // step * step, (c0 - halo) // step * step  # windows on the coarsest step, as the engine
+        a1, b1 = r0 + rows + halo, c0 + cols + halo
+        win = {i: (d[:, a0:a1, b0:b1], v[a0:a1, b0:b1]) for i, (d, v) in images.items()}
+        out = blend.blend(win, lab[a0:a1, b0:b1], opt)
+        return out[:, r0 - a0:r0 - a0 + rows, c0 - b0:c0 - b0 + cols]
+
+    ref = whole[:, r0:r0 + rows, c0:c0 + cols]
+    assert len(np.unique(lab[r0:r0 + rows, c0:c0 + cols])) >= 2, "the tile must hold a seam"
+    assert np.abs(tiled(opt.halo_px) - ref).max() < 1e-3
+    assert np.abs(tiled(opt.halo_px // 2) - ref).max() > 1e-3  # 0.01 DN at 5 levels, 0.1 at 3

@@ -62,12 +62,20 @@ class BlendOptions:
 
     @property
     def halo_px(self) -> int:
-        """Context a tile needs on each side for its blend to match the untiled one."""
+        """Context a tile needs on each side for its blend to match the untiled one.
+
+        Multiband: ``4 * 2**levels``. A pixel's blend depends only on the window within that distance: the ramp on
+        seams within ``near_px`` (``3 * 2**levels``), and the pyramids (OpenCV's 5-tap kernels, ``levels`` steps down
+        and back up) on pixels within ``4 * 2**levels - 4``, border effects of a window included, given a window
+        starting on a multiple of ``2**levels`` (the same samples at every level). The two reaches overlap, so the
+        halo is the larger one, not their sum (224 px before, for the default 5 levels: a 512-px tile's window was
+        960 px wide, now 768).
+        """
         if self.mode == "none":
             return 0
         if self.mode == "feather":
             return int(np.ceil(self.width_px)) + 2
-        return self.near_px + 4 * 2 ** int(self.levels)
+        return max(self.near_px, 4 * 2 ** int(self.levels))
 
 
 def _window(item, shape):
