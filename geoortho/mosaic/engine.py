@@ -393,6 +393,25 @@ def _patch_slices(patch):
     return slice(r, r + h), slice(c, c + w)
 
 
+def _most_nadir(plan_: Plan, images: dict, shape, rr, cc) -> np.ndarray:
+    """The valid image of lowest nadir cost at each pixel of a window (-1 where none), among ``images``
+    (``label -> patch``, in the order they were read; the first wins a tie); ``rr``, ``cc``: the window's rows and
+    columns on the seam grid."""
+    best = np.full(shape, np.inf, np.float32)
+    fallback = np.full(shape, -1, np.int32)
+    for i, patch in images.items():
+        sl = _patch_slices(patch)
+        ly = plan_.layer(i)
+        lr = np.clip(rr[sl[0]] - ly.row_off, 0, ly.shape[0] - 1)
+        lc = np.clip(cc[sl[1]] - ly.col_off, 0, ly.shape[1] - 1)
+        # two 1-D takes: the same gather as nadir[lr[:, None], lc[None, :]], several times faster
+        cost = np.where(patch[1], ly.nadir.take(lr, axis=0).take(lc, axis=1), np.inf)
+        better = cost < best[sl]
+        np.copyto(best[sl], cost, where=better)
+        np.copyto(fallback[sl], i, where=better)
+    return fallback
+
+
 def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows: int, cols: int,
                 options: BlendOptions):
     """Mosaic pixels of one window of the mosaic grid.
@@ -416,28 +435,16 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
     cc = np.arange(c0, c1) // f
     labels = plan_.labels_window(r0, c0, r1, c1)
     images = {}
-    best = np.full(labels.shape, np.inf, np.float32)
-    fallback = np.full(labels.shape, -1, np.int32)
     near = orthos.overlapping(r0, c0, r1 - r0, c1 - c0)
     present = set(labels_in(labels))
 
     def take(sources):
         for s in sources:
             patch = read_patch(orthos, plan_, s.index, r0, c0, r1, c1)
-            if patch is None:
-                continue
-            images[s.index] = patch
-            sl = _patch_slices(patch)
-            ly = plan_.layer(s.index)
-            lr = np.clip(rr[sl[0]] - ly.row_off, 0, ly.shape[0] - 1)
-            lc = np.clip(cc[sl[1]] - ly.col_off, 0, ly.shape[1] - 1)
-            # two 1-D takes: the same gather as nadir[lr[:, None], lc[None, :]], several times faster
-            cost = np.where(patch[1], ly.nadir.take(lr, axis=0).take(lc, axis=1), np.inf)
-            better = cost < best[sl]
-            np.copyto(best[sl], cost, where=better)
-            np.copyto(fallback[sl], s.index, where=better)
+            if patch is not None:
+                images[s.index] = patch
 
-    # the labelled sources first; the others only if some pixel needs a fallback
+    # the labelled sources first; the others, and the nadir costs, only if some pixel needs a fallback
     take([s for s in near if s.index in present])
     ok = np.zeros(labels.shape, bool)
     for i, patch in images.items():
@@ -445,7 +452,7 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
         ok[sl] |= (labels[sl] == i) & patch[1]
     if (~ok & (labels >= 0)).any() or (f > 1 and (labels < 0).any()):
         take([s for s in near if s.index not in present])
-    labels = np.where(ok, labels, fallback)
+        labels = np.where(ok, labels, _most_nadir(plan_, images, labels.shape, rr, cc))
     final = set(labels_in(labels))
     images = {i: p for i, p in images.items() if i in final}  # the fallback candidates no pixel took
     nb = len(plan_.bands)
