@@ -27,6 +27,13 @@ from .distance import nearest_indices
 from .engine import read_patch
 from .inputs import GDAL_IO
 
+#: Passes of alpha-expansion moves over a block's labels. The coarse seams are already a local minimum, and the
+#: corridor is a few pixels wide: one pass moves them to the full-resolution optimum but for a few pixels (a second
+#: changed 4 254 of the 24 Mpx case's 23.8 M index pixels, its truth RMSE the same 1.557 DN, its seam visibility
+#: 0.386 DN with it, 0.382 without) for a fifth of the refinement's time.
+REFINE_CYCLES = 1
+
+
 class _Closed:
     closed = True
 
@@ -156,5 +163,5 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
     core[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols] = True
     band &= core  # the margin stays at the coarse labels: neighbouring blocks meet there
     if band.any():
-        labels = _seams.cut(labels, layers, hag, band, config.weights, cycles=2)
+        labels = _seams.cut(labels, layers, hag, band, config.weights, cycles=REFINE_CYCLES)
     return labels[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols]
