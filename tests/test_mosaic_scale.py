@@ -169,3 +169,62 @@ def test_per_tile_api_with_a_pickled_plan_equals_the_mosaic(block, tmp_path):
     ri[ri == 255] = -1
     assert np.array_equal(index, ri)
     assert np.abs(out - m)[:, v].max() <= 1.0
+
+
+def test_refinement_on_the_corridors_box_equals_it_on_the_whole_block(block, monkeypatch):
+    """The refinement cuts on the corridor's bounding box (features and graphs there only): the labels of every
+    block are those of the whole block's cut, to the pixel."""
+    from geoortho.mosaic import engine, refine
+    from geoortho.mosaic.inputs import open_orthos
+
+    b, paths = block
+    config = MosaicConfig(max_seam_pixels=60_000, seam_block=128, threads=1)
+    with open_orthos(paths["orthos"]) as oset:
+        p = engine.plan(oset, config, dsm=paths["dsm"])
+        todo = [bl for bl in refine.blocks(p, config.seam_block) if bl[4]]
+        assert p.factor > 1 and len(todo) >= 4
+        boxed = [refine.refine_block(oset, p, config, bl) for bl in todo]
+        monkeypatch.setattr(refine, "CROP_PX", 10 ** 6)  # the box grown to the whole block
+        whole = [refine.refine_block(oset, p, config, bl) for bl in todo]
+        upsampled = [p.upsampled(r, c, r + h, c + w) for r, c, h, w, _ in todo]
+    assert all(np.array_equal(x, y) for x, y in zip(boxed, whole))
+    assert sum(int((x != u).sum()) for x, u in zip(boxed, upsampled)) > 100  # the seams did move
+
+
+def test_wide_corridors_cut_in_two_steps_as_well_as_in_one():
+    """A corridor of a seam grid decimated 12 times, cut first on a grid twice as coarse and then in a narrow band
+    at full resolution (:func:`geoortho.mosaic.refine.corridor_cut`), ends as low in the seam energy as one cut of
+    the whole corridor, and moves nothing outside it; narrow corridors are one cut, unchanged."""
+    from scipy import ndimage
+
+    from geoortho.mosaic import refine, seams
+
+    rng = np.random.default_rng(5)
+    n, size, step = 3, 200, 140
+    shape = (step * (n - 1) + size,) * 2
+    scene = ndimage.gaussian_filter(rng.standard_normal(shape), 2) * 30 + 100
+    layers = []
+    for k in range(n * n):
+        r0, c0 = step * (k // n), step * (k % n)
+        data = scene[None, r0:r0 + size, c0:c0 + size] + rng.normal(0, 2, (1, size, size))
+        for _ in range(6):  # cars only this layer sees
+            pr, pc = rng.integers(0, size - 12, 2)
+            data[:, pr:pr + 12, pc:pc + 12] += 60
+        valid = np.ones((size, size), bool)
+        ly = seams.Layer(k, r0, c0, data.astype(np.float32), valid, seams.footprint_nadir_cost(valid))
+        layers.append(ly)
+    seams.compute_features(layers)
+    labels = seams.initial_labels(layers, shape)
+    band = seams.seam_band(labels, seams.coverage_count(layers, shape), 14.0)
+    band[:, :20] = False  # a fixed margin, as a block's
+    w = seams.SeamWeights()
+    one = seams.cut(labels.copy(), layers, None, band, w, cycles=refine.REFINE_CYCLES)
+    two = refine.corridor_cut(labels.copy(), layers, None, band, w, 14.0)
+    e0, e1, e2 = (seams.seam_energy(x, layers, None, w) for x in (labels, one, two))
+    assert e1 < 0.97 * e0 and e2 < 0.97 * e0, (e0, e1, e2)
+    assert e2 <= 1.02 * e1, (e1, e2)
+    assert np.array_equal(two[~band], labels[~band])
+    assert (two != labels).sum() > 200 and (two != one).any()  # the seams moved, by another path
+    narrow = seams.seam_band(labels, seams.coverage_count(layers, shape), 6.0)
+    assert np.array_equal(refine.corridor_cut(labels.copy(), layers, None, narrow, w, 6.0),
+                          seams.cut(labels.copy(), layers, None, narrow, w, cycles=refine.REFINE_CYCLES))

@@ -151,17 +151,89 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
             data, valid, (pr, pc) = patch
             nadir = _nadir_up(plan_.layer(s.index), rr[pr:pr + valid.shape[0]], cc[pc:pc + valid.shape[1]])
             layers.append(_seams.Layer(s.index, pr, pc, data, valid, nadir))
+    out = (slice(row_off - r0, row_off - r0 + rows), slice(col_off - c0, col_off - c0 + cols))
     if len(layers) < 2:
-        return labels[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols]
-    _seams.compute_features(layers, scale=plan_.feature_scale)
-    for ly in layers:
-        ly.data = None  # the features carry what the cut needs
+        return labels[out]
     labels = _seams.valid_or(labels, layers, _seams.initial_labels(layers, labels.shape))
-    hag = None if plan_.hag is None else np.ascontiguousarray(plan_.hag.take(rr, axis=0).take(cc, axis=1))
     band = _seams.seam_band(labels, _seams.coverage_count(layers, labels.shape), f + 2.0)
     core = np.zeros(labels.shape, bool)
-    core[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols] = True
+    core[out] = True
     band &= core  # the margin stays at the coarse labels: neighbouring blocks meet there
-    if band.any():
-        labels = _seams.cut(labels, layers, hag, band, config.weights, cycles=REFINE_CYCLES)
-    return labels[row_off - r0:row_off - r0 + rows, col_off - c0:col_off - c0 + cols]
+    if not band.any():
+        return labels[out]
+    # the cut reads the corridor's pixels and their neighbours only: features and graphs on its bounding box
+    (a0, a1), (b0, b1) = (_span(band.any(axis=k), CROP_PX) for k in (1, 0))
+    box = (slice(a0, a1), slice(b0, b1))
+    sub = [ly for ly in (_cropped(ly, a0, b0, a1, b1) for ly in layers) if ly is not None]
+    _seams.compute_features(sub, scale=plan_.feature_scale)
+    for ly in sub:
+        ly.data = None  # the features carry what the cut needs
+    hag = None if plan_.hag is None else \
+        np.ascontiguousarray(plan_.hag.take(rr[a0:a1], axis=0).take(cc[b0:b1], axis=1))
+    labels[box] = corridor_cut(labels[box].copy(), sub, hag, band[box], config.weights, f + 2.0)
+    return labels[out]
+
+
+#: Context kept around the corridor's bounding box: the cut reads the features of the corridor's neighbours
+#: (1 pixel), and a feature reads the pixels 1 pixel around it (its Sobel gradient and the validity's erosion, whose
+#: border differs at an array's edge), so the features there are those of the whole block. Even, so that the crop
+#: keeps the block's 2 x 2 cells for :func:`corridor_cut`'s coarse step.
+CROP_PX = 4
+
+
+def _span(any_: np.ndarray, pad: int) -> tuple[int, int]:
+    """``(start, stop)`` of the true entries of a 1-D mask grown by ``pad``, the start even, within the mask."""
+    idx = np.flatnonzero(any_)
+    return max(0, int(idx[0]) - pad) // 2 * 2, min(any_.size, int(idx[-1]) + 1 + pad)
+
+
+def _cropped(ly: _seams.Layer, a0: int, b0: int, a1: int, b1: int):
+    """A layer (data, valid, nadir) on the rows ``a0:a1``, columns ``b0:b1`` of its label array, or None."""
+    h, w = ly.shape
+    i0, j0 = max(a0, ly.row_off), max(b0, ly.col_off)
+    i1, j1 = min(a1, ly.row_off + h), min(b1, ly.col_off + w)
+    if i1 <= i0 or j1 <= j0:
+        return None
+    sl = (slice(i0 - ly.row_off, i1 - ly.row_off), slice(j0 - ly.col_off, j1 - ly.col_off))
+    return _seams.Layer(ly.index, i0 - a0, j0 - b0, np.ascontiguousarray(ly.data[(slice(None),) + sl]),
+                        np.ascontiguousarray(ly.valid[sl]), np.ascontiguousarray(ly.nadir[sl]))
+
+
+#: Corridor half-widths (pixels) from which :func:`corridor_cut` first solves on a grid twice as coarse, and the
+#: half-width of the full-resolution band it then refines (the seam grid's banded cut,
+#: :func:`geoortho.mosaic.seams.optimize_labels`, does the same with these numbers).
+HALVED_FROM_PX = 12.0
+NARROW_PX = 3.0
+
+
+def corridor_cut(labels, layers, hag, band, weights, half_width_px: float) -> np.ndarray:
+    """The labels moved by graph cut within ``band`` (the corridor, ``half_width_px`` on either side of the
+    upsampled coarse seam); pixels outside it keep their labels.
+
+    A wide corridor (a seam grid decimated 10 times or more) is cut in two steps, as the seam grid's own banded cut
+    is: first on a grid twice as coarse (2 x 2 means of the features, a quarter of the pixels; the nadir weight
+    doubled as there), then at full resolution within ``NARROW_PX`` of the seams found there (inside the corridor).
+    Each graph is then about a quarter of the corridor's: at a factor of 12 the refinement's cuts take half the
+    time, for seams as good against the truth (``benchmarks/mosaic.py --scene large``).
+    """
+    if half_width_px < HALVED_FROM_PX or min(labels.shape) < 8:
+        return _seams.cut(labels, layers, hag, band, weights, cycles=REFINE_CYCLES)
+    import dataclasses
+
+    coarse = [_seams._half_layer(ly) for ly in layers]
+    cshape = (-(-labels.shape[0] // 2), -(-labels.shape[1] // 2))
+    # a coarse pixel moves only when its four pixels may (the margin stays fixed)
+    pb = np.zeros((2 * cshape[0], 2 * cshape[1]), bool)
+    pb[:labels.shape[0], :labels.shape[1]] = band
+    cband = pb[0::2, 0::2] & pb[0::2, 1::2] & pb[1::2, 0::2] & pb[1::2, 1::2]
+    clab = _seams.valid_or(labels[::2, ::2], coarse, _seams.initial_labels(coarse, cshape))
+    if cband.any():
+        chag = None if hag is None else _seams._half_max(hag)
+        cw = dataclasses.replace(weights, nadir=2 * weights.nadir)
+        clab = _seams.cut(clab, coarse, chag, cband, cw, cycles=REFINE_CYCLES)
+    up = clab.take(np.arange(labels.shape[0]) // 2, axis=0).take(np.arange(labels.shape[1]) // 2, axis=1)
+    moved = np.where(band, _seams.valid_or(up, layers, labels), labels)
+    narrow = band & _seams.seam_band(moved, _seams.coverage_count(layers, labels.shape), NARROW_PX)
+    if not narrow.any():
+        return moved
+    return _seams.cut(moved, layers, hag, narrow, weights, cycles=REFINE_CYCLES)
