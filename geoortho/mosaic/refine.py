@@ -154,7 +154,7 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
     out = (slice(row_off - r0, row_off - r0 + rows), slice(col_off - c0, col_off - c0 + cols))
     if len(layers) < 2:
         return labels[out]
-    labels = _seams.valid_or(labels, layers, _seams.initial_labels(layers, labels.shape))
+    labels = _seams.valid_or(labels, layers, lambda: _seams.initial_labels(layers, labels.shape))
     band = _seams.seam_band(labels, _seams.coverage_count(layers, labels.shape), f + 2.0)
     core = np.zeros(labels.shape, bool)
     core[out] = True
@@ -226,7 +226,7 @@ def corridor_cut(labels, layers, hag, band, weights, half_width_px: float) -> np
     pb = np.zeros((2 * cshape[0], 2 * cshape[1]), bool)
     pb[:labels.shape[0], :labels.shape[1]] = band
     cband = pb[0::2, 0::2] & pb[0::2, 1::2] & pb[1::2, 0::2] & pb[1::2, 1::2]
-    clab = _seams.valid_or(labels[::2, ::2], coarse, _seams.initial_labels(coarse, cshape))
+    clab = _seams.valid_or(labels[::2, ::2], coarse, lambda: _seams.initial_labels(coarse, cshape))
     if cband.any():
         chag = None if hag is None else _seams._half_max(hag)
         cw = dataclasses.replace(weights, nadir=2 * weights.nadir)

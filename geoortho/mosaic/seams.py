@@ -158,13 +158,21 @@ def label_boundaries(labels: np.ndarray) -> np.ndarray:
 
 
 def seam_band(labels: np.ndarray, coverage: np.ndarray, band_px: float) -> np.ndarray:
-    """Pixels within ``band_px`` of a seam and seen by at least two images: where seams may move."""
+    """Pixels within ``band_px`` of a seam and seen by at least two images: where seams may move.
+
+    The distances are computed on the seams' bounding box grown by ``band_px`` (every seam pixel is in it, so its
+    distances within ``band_px`` are the whole array's; nothing outside it is that near a seam)."""
     b = label_boundaries(labels)
-    if not b.any():
+    rows, cols = np.flatnonzero(b.any(axis=1)), np.flatnonzero(b.any(axis=0))
+    if not rows.size:
         return b
+    g = int(math.ceil(band_px)) + 1
+    box = (slice(max(0, rows[0] - g), rows[-1] + 1 + g), slice(max(0, cols[0] - g), cols[-1] + 1 + g))
     t = band_threshold(band_px)
-    d = edt64(~b) if t is None else edt32(~b)
-    return (d <= (band_px if t is None else t)) & (coverage >= 2)
+    d = edt64(~b[box]) if t is None else edt32(~b[box])
+    out = np.zeros(labels.shape, bool)
+    out[box] = (d <= (band_px if t is None else t)) & (coverage[box] >= 2)
+    return out
 
 
 def band_threshold(band_px: float):
@@ -284,12 +292,15 @@ def _half_max(a: np.ndarray) -> np.ndarray:
 
 
 def valid_or(labels, layers, fallback):
-    """``labels`` where the labelled layer is valid, ``fallback`` elsewhere."""
+    """``labels`` where the labelled layer is valid, ``fallback`` elsewhere: an array, or a function giving it
+    (called only when some pixel needs it)."""
     ok = np.zeros(labels.shape, bool)
     for ly in layers:
         sl = ly.slices()
         ok[sl] |= (labels[sl] == ly.index) & ly.valid
-    return np.where(ok, labels, fallback).astype(np.int32)
+    if ok.all():
+        return labels.astype(np.int32)
+    return np.where(ok, labels, fallback() if callable(fallback) else fallback).astype(np.int32)
 
 
 def optimize_labels(labels: np.ndarray, layers: list[Layer], *, hag: np.ndarray | None = None,
