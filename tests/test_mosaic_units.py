@@ -416,3 +416,30 @@ def test_multiband_halo_is_the_reach_of_a_pixels_blend(levels):
     assert len(np.unique(lab[r0:r0 + rows, c0:c0 + cols])) >= 2, "the tile must hold a seam"
     assert np.abs(tiled(opt.halo_px) - ref).max() < 1e-3
     assert np.abs(tiled(opt.halo_px // 2) - ref).max() > 1e-3  # 0.01 DN at 5 levels, 0.1 at 3
+
+
+def test_multiband_on_the_box_its_kept_pixels_need_equals_it_on_the_whole_window(monkeypatch):
+    """With a ``core`` (the tile a window is rendered for), the pyramids cover only the box that the core's pixels
+    near a seam need: the core's values are the whole window's, and a window whose seams lie only in its halo, far
+    from the core, is not blended at all."""
+    rng = np.random.default_rng(2)
+    shape = (480, 480)
+    lab = np.zeros(shape, np.int32)
+    lab[:, 300:] = 1  # a seam 300 px from the left, 44 px right of the core
+    lab[380:, 300:] = 2
+    smooth = ndimage.gaussian_filter(rng.normal(0, 30, (1,) + shape), (0, 5, 5))
+    images = {i: ((90 + 20 * i + smooth + rng.normal(0, 3, (1,) + shape)).astype(np.float32), np.ones(shape, bool))
+              for i in range(3)}
+    opt = blend.BlendOptions("multiband", levels=5)
+    boxes = []
+    real = blend._pyramid_blend
+    monkeypatch.setattr(blend, "_pyramid_blend", lambda im, lb, *a: boxes.append(lb.shape) or real(im, lb, *a))
+    whole = blend.blend(images, lab, opt)
+    core = (slice(128, 352), slice(32, 256))
+    part = blend.blend(images, lab, opt, core=core)
+    assert boxes[1][1] < boxes[0][1] < shape[1] and boxes[1][0] == shape[0], boxes  # the boxes the pixels need
+    assert np.abs(part[(slice(None),) + core] - whole[(slice(None),) + core]).max() < 1e-3
+    assert np.abs(whole[(slice(None),) + core] - blend.hard(images, lab)[(slice(None),) + core]).max() > 1
+    far = (slice(128, 352), slice(0, 150))  # 150 px from the seam: beyond near_px (96)
+    assert np.array_equal(blend.blend(images, lab, opt, core=far), blend.hard(images, lab))
+    assert len(boxes) == 2

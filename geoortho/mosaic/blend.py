@@ -98,7 +98,7 @@ def hard(images, labels):
     return out
 
 
-def blend(images: dict, labels: np.ndarray, options: BlendOptions) -> np.ndarray:
+def blend(images: dict, labels: np.ndarray, options: BlendOptions, core=None) -> np.ndarray:
     """Blend a tile.
 
     Parameters
@@ -110,11 +110,14 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions) -> np.ndarray
         inside its window.
     labels : ndarray, int, (rows, cols)
         Source label of each pixel, -1 outside the mosaic.
+    core : tuple of slices, optional
+        The pixels the caller keeps (a render tile within its window); multiband blending then works only where
+        they need it (:func:`_multiband`). Default the whole array.
 
     Returns
     -------
     ndarray, float32, (bands, rows, cols)
-        Zero where ``labels < 0``.
+        Zero where ``labels < 0``; with a ``core``, only its pixels are the blend's.
     """
     out = hard(images, labels)
     present = labels_in(labels)
@@ -123,7 +126,7 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions) -> np.ndarray
     if options.mode == "feather":
         res = _feather(images, labels, present, out, options.width_px)
     else:
-        res = _multiband(images, labels, present, out, options)
+        res = _multiband(images, labels, present, out, options, core)
     zero_invalid(res, labels >= 0)
     return res
 
@@ -220,27 +223,81 @@ def _seam_pixels(labels):
     return seam
 
 
-def _multiband(images, labels, present, out, options):
+def _box(need, reach: int, step: int, shape):
+    """Slices of the bounding box of ``need`` grown by ``reach``, its start on a multiple of ``step``, within
+    ``shape``; None when nothing is needed."""
+    rows, cols = np.flatnonzero(need.any(axis=1)), np.flatnonzero(need.any(axis=0))
+    if not rows.size:
+        return None
+    return tuple(slice(max(0, int(i[0]) - reach) // step * step, min(n, int(i[-1]) + 1 + reach))
+                 for i, n in ((rows, shape[0]), (cols, shape[1])))
+
+
+def _multiband(images, labels, present, out, options, core=None):
+    """Multiband blending near the seams.
+
+    Only the pixels within ``near_px`` of a seam change, and each depends on the pyramids within ``4 * 2**levels``
+    of it (:attr:`BlendOptions.halo_px`): the pyramids are computed on the bounding box of the pixels to change
+    (those of ``core`` when given) grown by that reach, starting on a multiple of the coarsest step (the same
+    samples as the whole array's), not on the whole array: a tile whose seams pass near one side works on part of
+    its window, one whose seams lie only in its halo skips the pyramids. Values are the whole array's to float32
+    rounding (``tests/test_mosaic_units.py``)."""
     seam = _seam_pixels(labels)
     if not seam.any():  # a tile away from every seam: nothing to blend
         return out
+    near = float(options.near_px)
+    dist = edt32(~seam)
+    need = dist < near
+    if core is not None:
+        kept = np.zeros(labels.shape, bool)
+        kept[core] = True
+        need &= kept
+    box = _box(need, 4 * 2 ** int(options.levels), 2 ** int(options.levels), labels.shape)
+    if box is None:  # seams only where no kept pixel is near them
+        return out
     mosaic_valid = labels >= 0
-    base = _fill_outside(out, mosaic_valid)
+    base = _fill_outside(out, mosaic_valid)[(slice(None),) + box]
+    # the images labelled in the box (another's mask is zero there: it adds nothing)
+    inside = labels_in(labels[box])
+    res = _pyramid_blend({i: _sub(images[i], labels.shape, box) for i in inside}, labels[box], base, options)
+    alpha = np.clip((near - dist[box]) / (near / 3.0), 0.0, 1.0)
+    blended = out.copy()
+    o = out[(slice(None),) + box]
+    blended[(slice(None),) + box] = np.where(mosaic_valid[box], o + alpha * (res - o), 0)
+    return blended
+
+
+def _sub(item, shape, box):
+    """An image given on the tile or on a window of it (:func:`_window`) as ``(data, valid, (row, col))`` on the
+    part of it inside ``box`` (None when none is)."""
+    d, v, sl = _window(item, shape)
+    a0, b0 = max(sl[0].start, box[0].start), max(sl[1].start, box[1].start)
+    a1, b1 = min(sl[0].stop, box[0].stop), min(sl[1].stop, box[1].stop)
+    if a1 <= a0 or b1 <= b0:
+        return None
+    src = (slice(a0 - sl[0].start, a1 - sl[0].start), slice(b0 - sl[1].start, b1 - sl[1].start))
+    return d[(slice(None),) + src], v[src], (a0 - box[0].start, b0 - box[1].start)
+
+
+def _pyramid_blend(images, labels, base, options):
+    """Burt and Adelson's blend of ``images`` (``label -> (data, valid, (row, col))`` or None) by their label masks,
+    each image filled with ``base`` (the hard mosaic, filled outside it) where it has no valid pixel."""
     sizes = _pyramid_sizes(labels.shape, int(options.levels))
     # one image at a time into per-band sums: memory is the tile's pyramids, whatever the number of images
     den = None
-    acc = [None] * out.shape[0]
-    for i in present:
+    acc = [None] * base.shape[0]
+    for i, item in images.items():
         mask = _gauss((labels == i).astype(np.float32), sizes)
         if den is None:
             den = [m.copy() for m in mask]
         else:
             for a, m in zip(den, mask):
                 a += m
-        d, v, sl = _window(images[i], labels.shape)
-        for b in range(out.shape[0]):
+        for b in range(base.shape[0]):
             f = base[b].astype(np.float32, copy=True)
-            np.copyto(f[sl], d[b], where=v)
+            if item is not None:
+                d, v, (r, c) = item
+                np.copyto(f[r:r + v.shape[0], c:c + v.shape[1]], d[b], where=v)
             lap = _laplace(f, sizes)
             for lk, mk in zip(lap, mask):
                 lk *= mk
@@ -249,14 +306,10 @@ def _multiband(images, labels, present, out, options):
             else:
                 for a, p in zip(acc[b], lap):
                     a += p
-    res = np.empty_like(out)
-    for b in range(out.shape[0]):
+    res = np.empty_like(base)
+    for b in range(base.shape[0]):
         res[b] = _collapse([a / np.maximum(dn, 1e-6) for a, dn in zip(acc[b], den)])
-    # near the seams only, with a smooth ramp back to the labelled image
-    dist = edt32(~seam)
-    near = float(options.near_px)
-    alpha = np.clip((near - dist) / (near / 3.0), 0.0, 1.0)
-    return np.where(mosaic_valid, out + alpha * (res - out), 0).astype(np.float32)
+    return res
 
 
 def feather_plain(images: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -145,7 +145,8 @@ class Plan:
         f = self.factor
         if f == 1:
             return self.labels[r0:r1, c0:c1].copy()
-        return self.labels[(np.arange(r0, r1) // f)[:, None], (np.arange(c0, c1) // f)[None, :]]
+        # two 1-D takes: labels[rows[:, None], cols[None, :]], several times faster
+        return self.labels.take(np.arange(r0, r1) // f, axis=0).take(np.arange(c0, c1) // f, axis=1)
 
     def labels_window(self, r0: int, c0: int, r1: int, c1: int) -> np.ndarray:
         """Full-resolution seam labels of a window (refined ones when the seams were refined)."""
@@ -456,9 +457,9 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
     final = set(labels_in(labels))
     images = {i: p for i, p in images.items() if i in final}  # the fallback candidates no pixel took
     nb = len(plan_.bands)
+    sr, sc = row_off - r0, col_off - c0
     if images:
-        out = blend(images, labels, options)
+        out = blend(images, labels, options, core=(slice(sr, sr + rows), slice(sc, sc + cols)))
     else:
         out = np.zeros((nb,) + labels.shape, np.float32)
-    sr, sc = row_off - r0, col_off - c0
     return out[:, sr:sr + rows, sc:sc + cols], labels[sr:sr + rows, sc:sc + cols]
