@@ -43,8 +43,10 @@ _TOL = 1e-6
 
 #: Datasets one thread keeps open at most. GDAL keeps a decoded block per open GeoTIFF dataset once read (0.75 MB for
 #: a 512-pixel RGB block), so a handle per ortho per thread would grow with the number of orthos (200 orthos on three
-#: threads: 600 MB); a small least-recently-used set per thread bounds it, reopening costs about a millisecond.
-MAX_OPEN_PER_THREAD = 12
+#: threads: 600 MB); a least-recently-used set per thread bounds it, reopening costs about a millisecond. 32, not 12:
+#: a row of render tiles across a 121-ortho mosaic meets some 20 orthos, and with 12 handles their blocks were
+#: decoded again for the next row (the same tiles rendered 12 % faster; at most 24 MB more per thread).
+MAX_OPEN_PER_THREAD = 32
 _KEYS = itertools.count()
 
 
