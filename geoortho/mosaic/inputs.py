@@ -237,12 +237,11 @@ def _block_mean(data, valid, factor: int):
     GDAL's average does); valid where any pixel of the block is. ``data`` is zero where invalid."""
     nb, h, w = data.shape
     h, w = h // factor, w // factor
-    total = np.zeros((nb, h, w))
-    n = np.zeros((h, w), np.int32)
-    for i in range(factor):
-        for j in range(factor):
-            total += data[:, i:h * factor:factor, j:w * factor:factor]
-            n += valid[i:h * factor:factor, j:w * factor:factor]
+    f = factor
+    # each block's rows summed first (over contiguous rows), then its columns: two passes, not factor**2
+    total = data[:, :h * f, :w * f].reshape(nb, h, f, w * f).sum(axis=2, dtype=np.float64).reshape(nb, h, w, f)
+    total = total.sum(axis=3)
+    n = valid[:h * f, :w * f].reshape(h, f, w * f).sum(axis=1, dtype=np.int32).reshape(h, w, f).sum(axis=2)
     ok = n > 0
     total /= np.maximum(n, 1)
     return total.astype(np.float32), ok
