@@ -151,3 +151,21 @@ def test_per_pixel_differences_give_the_same_costs_as_gathering_every_edge():
     got = expansion._move_costs(stack, Lp, La, Lq, P, Q, h, w, (own_p, kp, own_q, kq))
     for a, b in zip(want, got):
         assert np.array_equal(a, b)
+
+
+def test_plan_reads_are_unlocked_in_their_own_threads_only():
+    """The plan's layers are read on threads without the GDAL lock (nothing of the mosaic's is being written yet);
+    every other thread's reads still take it."""
+    import threading
+
+    seen = {}
+
+    def other():
+        seen["other"] = inputs._io_lock() is inputs.GDAL_IO
+
+    with inputs.reads_unlocked():
+        assert inputs._io_lock() is not inputs.GDAL_IO
+        t = threading.Thread(target=other)
+        t.start()
+        t.join()
+    assert seen["other"] and inputs._io_lock() is inputs.GDAL_IO

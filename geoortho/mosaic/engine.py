@@ -43,7 +43,8 @@ from . import seams as _seams
 from . import visible as _visible
 from .arrays import labels_in, zero_invalid
 from .blend import BlendOptions, blend
-from .inputs import OrthoSet, decimated
+from .inputs import OrthoSet, decimated, reads_unlocked
+from .parallel import n_workers, ordered_map
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg
 
@@ -211,15 +212,25 @@ def read_layers(orthos: OrthoSet, seam_grid: GeoGrid, factor: int, config: Mosai
     ``dsm`` on the seam grid when given), the source's quality layers (``quality``, :mod:`.visible`: their view
     angle, and a higher cost near the source's hidden area), the view-angle band, or the
     distance to the footprint's centre.
+
+    The sources are read on ``config.threads`` threads (:func:`~.inputs.reads_unlocked`: nothing of the mosaic's
+    is open for writing yet), in order, at most two per thread in flight; the rest (sensor models, quality layers)
+    runs in the calling thread.
     """
+    def box(s):
+        r0, c0 = s.row_off // factor, s.col_off // factor
+        return (r0, c0, min(seam_grid.height, -(-(s.row_off + s.rows) // factor)),
+                min(seam_grid.width, -(-(s.col_off + s.cols) // factor)))
+
+    def read(s):
+        r0, c0, r1, c1 = box(s)
+        with reads_unlocked():
+            return orthos.read_decimated(s, r0, c0, r1 - r0, c1 - c0, factor)
+
     layers = []
-    for s in orthos.sources:
-        r0 = s.row_off // factor
-        c0 = s.col_off // factor
-        r1 = min(seam_grid.height, -(-(s.row_off + s.rows) // factor))
-        c1 = min(seam_grid.width, -(-(s.col_off + s.cols) // factor))
+    for s, (data, valid) in zip(orthos.sources, ordered_map(read, orthos.sources, n_workers(config.threads))):
+        r0, c0, r1, c1 = box(s)
         win = seam_grid.window(r0, c0, r1 - r0, c1 - c0)
-        data, valid = orthos.read_decimated(s, r0, c0, r1 - r0, c1 - c0, factor)
         if not valid.any():
             raise InputFileError("has no valid pixel", path=s.path)
         model = None if models is None else models[s.index]

@@ -11,6 +11,7 @@ Coordinates are the mosaic grid's ``(x, y)`` in its CRS; shapes are ``(rows, col
 from __future__ import annotations
 
 import collections
+import contextlib
 import itertools
 import math
 import os
@@ -64,6 +65,25 @@ _HANDLES = _ThreadHandles()
 #: the mosaic the main thread is writing tile by tile, while that thread writes to it. Reads are a small part of a
 #: tile's work (the blend and the graph cut run outside the lock).
 GDAL_IO = threading.RLock()
+
+_UNLOCKED = threading.local()
+
+
+@contextlib.contextmanager
+def reads_unlocked():
+    """This thread's reads of orthos without :data:`GDAL_IO`, for the plan's layers: they are read on a thread pool
+    before any of the mosaic's outputs is opened, so no block of theirs can be flushed meanwhile (and GDAL's own
+    read-write mutex guards a dataset that another caller writes). Other threads keep the lock."""
+    before = getattr(_UNLOCKED, "on", False)
+    _UNLOCKED.on = True
+    try:
+        yield
+    finally:
+        _UNLOCKED.on = before
+
+
+def _io_lock():
+    return contextlib.nullcontext() if getattr(_UNLOCKED, "on", False) else GDAL_IO
 
 
 @dataclass
@@ -269,7 +289,7 @@ def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
         return data, valid
     win = Window(c0 - s.col_off, r0 - s.row_off, c1 - c0, r1 - r0)
     try:
-        with GDAL_IO:
+        with _io_lock():
             ds = s.handle()
             block = ds.read(window=win, out_dtype=np.float32)
             mask = ds.dataset_mask(window=win)
@@ -289,7 +309,7 @@ def _read_warped(s: OrthoSource, window: GeoGrid, resampling):
     rows, cols = window.shape
     dst = np.zeros((s.count + 1, rows, cols), np.float32)
     try:
-        with GDAL_IO:
+        with _io_lock():
             _warp(s, window, dst, resampling)
     except rasterio.errors.RasterioError as exc:
         raise InputFileError(f"cannot warp onto the mosaic grid: {exc}", path=s.path) from None
