@@ -169,3 +169,21 @@ def test_plan_reads_are_unlocked_in_their_own_threads_only():
         t.start()
         t.join()
     assert seen["other"] and inputs._io_lock() is inputs.GDAL_IO
+
+
+@pytest.mark.parametrize("band_px", [1.0, 2.5, 3.0, 4.0, 5.0, 14.0])
+def test_seam_band_by_dilation_or_on_a_box_is_the_distance_transforms(band_px):
+    """The band found on the seams' bounding box (and by a disk dilation for narrow bands) is the whole array's
+    distance transform within ``band_px`` where two images see the ground."""
+    from geoortho.mosaic import seams
+    from geoortho.mosaic.distance import edt32
+
+    rng = np.random.default_rng(int(band_px * 10))
+    for _ in range(5):
+        lab = (rng.random((300, 400)) < 0.001).cumsum(axis=1).astype(np.int32) % 4
+        lab[rng.random(lab.shape) < 0.01] = -1
+        lab[:40] = 0  # a seam-free margin: the box is smaller than the array
+        cov = rng.integers(1, 4, lab.shape).astype(np.int16)
+        b = seams.label_boundaries(lab)
+        ref = (edt32(~b) <= seams.band_threshold(band_px)) & (cov >= 2)
+        assert np.array_equal(seams.seam_band(lab, cov, band_px), ref)

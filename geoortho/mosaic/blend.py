@@ -98,7 +98,7 @@ def hard(images, labels):
     return out
 
 
-def blend(images: dict, labels: np.ndarray, options: BlendOptions, core=None) -> np.ndarray:
+def blend(images: dict, labels: np.ndarray, options: BlendOptions, core=None, present=None) -> np.ndarray:
     """Blend a tile.
 
     Parameters
@@ -113,6 +113,8 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions, core=None) ->
     core : tuple of slices, optional
         The pixels the caller keeps (a render tile within its window); multiband blending then works only where
         they need it (:func:`_multiband`). Default the whole array.
+    present : list of int, optional
+        The labels >= 0 in ``labels``, ascending, when the caller knows them; default counted here.
 
     Returns
     -------
@@ -120,7 +122,7 @@ def blend(images: dict, labels: np.ndarray, options: BlendOptions, core=None) ->
         Zero where ``labels < 0``; with a ``core``, only its pixels are the blend's.
     """
     out = hard(images, labels)
-    present = labels_in(labels)
+    present = labels_in(labels) if present is None else present
     if options.mode == "none" or len(present) < 2:
         return out
     if options.mode == "feather":

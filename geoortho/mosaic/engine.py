@@ -462,15 +462,17 @@ def render_tile(orthos: OrthoSet, plan_: Plan, row_off: int, col_off: int, rows:
     for i, patch in images.items():
         sl = _patch_slices(patch)
         ok[sl] |= (labels[sl] == i) & patch[1]
+    final = present  # every labelled pixel's image is valid there: the labels stand
     if (~ok & (labels >= 0)).any() or (f > 1 and (labels < 0).any()):
         take([s for s in near if s.index not in present])
         labels = np.where(ok, labels, _most_nadir(plan_, images, labels.shape, rr, cc))
-    final = set(labels_in(labels))
+        final = set(labels_in(labels))
     images = {i: p for i, p in images.items() if i in final}  # the fallback candidates no pixel took
     nb = len(plan_.bands)
     sr, sc = row_off - r0, col_off - c0
     if images:
-        out = blend(images, labels, options, core=(slice(sr, sr + rows), slice(sc, sc + cols)))
+        out = blend(images, labels, options, core=(slice(sr, sr + rows), slice(sc, sc + cols)),
+                    present=sorted(final))
     else:
         out = np.zeros((nb,) + labels.shape, np.float32)
     return out[:, sr:sr + rows, sc:sc + cols], labels[sr:sr + rows, sc:sc + cols]

@@ -168,11 +168,31 @@ def seam_band(labels: np.ndarray, coverage: np.ndarray, band_px: float) -> np.nd
         return b
     g = int(math.ceil(band_px)) + 1
     box = (slice(max(0, rows[0] - g), rows[-1] + 1 + g), slice(max(0, cols[0] - g), cols[-1] + 1 + g))
-    t = band_threshold(band_px)
-    d = edt64(~b[box]) if t is None else edt32(~b[box])
     out = np.zeros(labels.shape, bool)
-    out[box] = (d <= (band_px if t is None else t)) & (coverage[box] >= 2)
+    if band_px <= DILATED_BAND_PX:
+        near = _dilated(b[box], band_px)
+    else:
+        t = band_threshold(band_px)
+        d = edt64(~b[box]) if t is None else edt32(~b[box])
+        near = d <= (band_px if t is None else t)
+    out[box] = near & (coverage[box] >= 2)
     return out
+
+
+#: Bands at most this wide (pixels) are found by a dilation with the disk of integer offsets within the band
+#: (the same pixels as the distance transform: some seam pixel at a squared distance ``n <= band_px**2``), a few
+#: times faster for the refinement's narrow bands.
+DILATED_BAND_PX = 4.0
+
+
+def _dilated(mask: np.ndarray, radius: float) -> np.ndarray:
+    """Pixels within Euclidean distance ``radius`` of a True pixel of ``mask``."""
+    import cv2
+
+    r = int(math.floor(radius))
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    disk = (yy * yy + xx * xx <= radius * radius).astype(np.uint8)
+    return cv2.dilate(mask.view(np.uint8), disk, borderType=cv2.BORDER_CONSTANT, borderValue=0).view(bool)
 
 
 def band_threshold(band_px: float):
