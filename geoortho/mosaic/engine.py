@@ -228,7 +228,8 @@ def read_layers(orthos: OrthoSet, seam_grid: GeoGrid, factor: int, config: Mosai
             return orthos.read_decimated(s, r0, c0, r1 - r0, c1 - c0, factor)
 
     layers = []
-    for s, (data, valid) in zip(orthos.sources, ordered_map(read, orthos.sources, n_workers(config.threads))):
+    for s, (data, valid) in zip(orthos.sources, ordered_map(read, orthos.sources, n_workers(config.threads),
+                                                                  limit_blas=False)):
         r0, c0, r1, c1 = box(s)
         win = seam_grid.window(r0, c0, r1 - r0, c1 - c0)
         if not valid.any():

@@ -8,6 +8,7 @@ twice as many tiles as workers are in flight, so memory is bounded by the tile s
 from __future__ import annotations
 
 import collections
+import contextlib
 import concurrent.futures as cf
 import os
 import sys
@@ -73,17 +74,19 @@ def _blas_limited():
     return _CONTROLLER[0].limit(limits=1, user_api="blas")
 
 
-def ordered_map(fn, items, workers: int):
+def ordered_map(fn, items, workers: int, limit_blas: bool = True):
     """``fn(item)`` for every item, on ``workers`` threads, yielded in the items' order.
 
-    One item, or one worker, runs in the calling thread (nothing to share the cores with)."""
+    One item, or one worker, runs in the calling thread (nothing to share the cores with). ``limit_blas``: BLAS
+    held to one thread meanwhile (False for work that calls no BLAS, such as reads: the limit's first use costs
+    20-60 ms)."""
     items = list(items)
     if workers == 1 or len(items) <= 1:
         for it in items:
             yield fn(it)
         return
     # parallelism is over tiles: BLAS thread pools would only fight the tile threads for the cores
-    with _blas_limited():
+    with (_blas_limited() if limit_blas else contextlib.nullcontext()):
         pending = collections.deque()
         with cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="geoortho-mosaic") as pool:
             try:
