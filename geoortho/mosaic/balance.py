@@ -51,6 +51,12 @@ class Correction:
         o = self.offset[index].astype(np.float32)[:, None, None]
         return data * g + o
 
+    def apply_in_place(self, index: int, data: np.ndarray) -> np.ndarray:
+        """:meth:`apply` into ``data`` itself (float32: the same values), which it returns."""
+        np.multiply(data, self.gain[index].astype(np.float32)[:, None, None], out=data)
+        data += self.offset[index].astype(np.float32)[:, None, None]
+        return data
+
 
 def overlap_samples(layers, *, max_samples: int = MAX_SAMPLES_PER_PAIR, smooth_px: int = 3, seed: int = 0):
     """Pairs of co-located values in every overlap.

@@ -355,7 +355,9 @@ def read_corrected(orthos: OrthoSet, plan_: Plan, index: int, window: GeoGrid, r
     if held is not None:
         return held
     data, valid = orthos.read(s, window, row_off, col_off)
-    data = plan_.correction.apply(index, data[plan_.bands])
+    if len(plan_.bands) != data.shape[0]:
+        data = data[plan_.bands]
+    plan_.correction.apply_in_place(index, data)  # a new array from the read: changed in place
     zero_invalid(data, valid)
     return data, valid
 

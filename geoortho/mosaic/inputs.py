@@ -279,14 +279,12 @@ def _read_decimated_aligned(s: OrthoSource, row_off, col_off, rows, cols, factor
 
 
 def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
-    data = np.zeros((s.count, rows, cols), np.float32)
-    valid = np.zeros((rows, cols), bool)
     r0 = max(row_off, s.row_off)
     c0 = max(col_off, s.col_off)
     r1 = min(row_off + rows, s.row_off + s.rows)
     c1 = min(col_off + cols, s.col_off + s.cols)
     if r1 <= r0 or c1 <= c0:
-        return data, valid
+        return np.zeros((s.count, rows, cols), np.float32), np.zeros((rows, cols), bool)
     win = Window(c0 - s.col_off, r0 - s.row_off, c1 - c0, r1 - r0)
     try:
         with _io_lock():
@@ -299,6 +297,10 @@ def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
     if not np.issubdtype(np.dtype(s.meta.get("dtype", "float32")), np.integer):  # integers are finite
         ok &= np.all(np.isfinite(block), axis=0)
     zero_invalid(block, ok)
+    if (r0, c0, r1, c1) == (row_off, col_off, row_off + rows, col_off + cols):
+        return block, ok  # the source covers the whole window
+    data = np.zeros((s.count, rows, cols), np.float32)
+    valid = np.zeros((rows, cols), bool)
     sl = (slice(r0 - row_off, r1 - row_off), slice(c0 - col_off, c1 - col_off))
     data[(slice(None),) + sl] = block
     valid[sl] = ok
