@@ -64,7 +64,7 @@ from geoortho.mosaic import mosaic, seams  # noqa: E402
 from geoortho.mosaic.inputs import open_orthos  # noqa: E402
 from geoortho.mosaic.quality import effective_labels, fitted_sources, seam_visibility  # noqa: E402
 from geoortho.mosaic.testscene import make_block  # noqa: E402
-from mosaic_large import bench_large  # noqa: E402
+from mosaic_large import MOSAIC_ONLY, bench_large  # noqa: E402
 
 DATA = Path(os.environ.get("GEOORTHO_TEST_DATA", ROOT.parent / "shared" / "data"))
 
@@ -135,7 +135,7 @@ def run_geoortho(scene, work, blend, lean=False):
     cmd = [*GEOORTHO, "mosaic", *scene["orthos"], "-o", str(out), "--dsm", scene["dsm"], "--blend", blend,
            "--no-quality", "--overwrite", "-q"]
     if lean:
-        cmd += ["--no-index", "--no-seamlines", "--co", "OVERVIEWS=NONE"]
+        cmd += MOSAIC_ONLY
     return cmd, out
 
 

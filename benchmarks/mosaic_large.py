@@ -5,8 +5,9 @@
     .venv/bin/python benchmarks/mosaic.py --scene large --large 11x11 --keep /tmp/orthos   # one size, orthos kept
 
 Each case (:mod:`geoortho.mosaic.largescene`: 1650-pixel orthos with 22 % overlap, their own gains and offsets,
-over a procedural truth) runs ``geoortho mosaic`` (multiband, gain, graph-cut seams, every core, ``--no-quality``)
-and then, where it is installed, ``otbcli_Mosaic -comp.feather large -nodata 0`` writing a DEFLATE-tiled GeoTIFF
+over a procedural truth) runs ``geoortho mosaic`` (multiband, gain, graph-cut seams, every core, ``--no-quality``),
+again with only the mosaic written as OTB writes it (``mosaic only``: :data:`MOSAIC_ONLY`, the same pixels), and
+then, where it is installed, ``otbcli_Mosaic -comp.feather large -nodata 0`` writing a DEFLATE-tiled GeoTIFF
 (OTB's default RAM budget and threads), each as a child process. Reported per tool: wall and CPU time, the
 child's peak RSS (the ``VmHWM`` of it and its child processes, summed, sampled every 0.2 s), and over 24 windows of
 1024 px read back from the mosaic the RMSE against the truth after one global gain and offset; for geoortho also the
@@ -34,6 +35,11 @@ from geoortho.mosaic.quality import seam_visibility
 #: OTB writes what geoortho's mosaic is (a DEFLATE-tiled GeoTIFF), through its extended file name.
 OTB_DEFLATE = "?&gdal:co:TILED=YES&gdal:co:BLOCKXSIZE=512&gdal:co:BLOCKYSIZE=512&gdal:co:COMPRESS=DEFLATE" \
               "&gdal:co:ZLEVEL=4&gdal:co:PREDICTOR=2&gdal:co:BIGTIFF=IF_SAFER"
+
+
+#: geoortho's options for the row "mosaic only": its output as OTB's (one tiled GeoTIFF, DEFLATE, no overviews),
+#: the same mosaic pixels as its default outputs (COG with overviews, source index, seamlines).
+MOSAIC_ONLY = ["--no-index", "--no-seamlines", "--co", "OVERVIEWS=NONE"]
 
 
 def _tree(pid: int) -> list:
@@ -156,7 +162,7 @@ class _Null:
 
 def _row(name, n, mpx, gen, wall, cpu, rss, rmse, vis):
     vis_s = f"{vis:9.2f}" if vis == vis else f"{'-':>9s}"
-    print(f"{name:34s} {n:6d} {mpx:6.0f} {gen:7.1f} {wall:7.1f} {cpu:7.1f} {rss:8.0f} {rmse:6.2f} {vis_s} "
+    print(f"{name:46s} {n:6d} {mpx:6.0f} {gen:7.1f} {wall:7.1f} {cpu:7.1f} {rss:8.0f} {rmse:6.2f} {vis_s} "
           f"{os.getloadavg()[0]:5.1f}", flush=True)
 
 
@@ -172,7 +178,7 @@ def bench_large(work: Path, layouts, keep: Path | None):
     otb = shutil.which("otbcli_Mosaic")
     print(f"\nLarge synthetic mosaics (each tool a child process, {os.cpu_count()} CPUs; one run each"
           + ("" if otb else "; otbcli_Mosaic not installed (Debian otb-bin): its rows skipped") + ")")
-    print(f"{'case':34s} {'orthos':>6s} {'Mpx':>6s} {'gen s':>7s} {'wall s':>7s} {'cpu s':>7s} {'peak MB':>8s} "
+    print(f"{'case':46s} {'orthos':>6s} {'Mpx':>6s} {'gen s':>7s} {'wall s':>7s} {'cpu s':>7s} {'peak MB':>8s} "
           f"{'rmse':>6s} {'vis_truth':>9s} {'load':>5s}")
     for layout in layouts:
         d = (keep or work) / f"large_{layout[0]}x{layout[1]}"
@@ -193,6 +199,12 @@ def bench_large(work: Path, layouts, keep: Path | None):
         print("    wall s by stage (the mosaic's report): " + ", ".join(
             f"{k} {v:.1f}" for k, v in json.loads(report).get("seconds", {}).items()), flush=True)
         _unlink(out, index, Path(f"{out.with_suffix('')}.seamlines.gpkg"))
+        # the same mosaic pixels as OTB writes them: one tiled GeoTIFF, no overviews, no index, no seamlines
+        wall_1, cpu_1, rss_1, _ = run_child(cmd + MOSAIC_ONLY, {})
+        rmse_1, _ = large_scores(out, None, scene)
+        _row(f"{case}: geoortho, mosaic only", len(scene.orthos), scene.megapixels, gen, wall_1, cpu_1, rss_1,
+             rmse_1, float("nan"))
+        _unlink(out)
         if otb:
             o = work / f"otb_{layout[0]}x{layout[1]}.tif"
             ostages = {}
@@ -202,5 +214,6 @@ def bench_large(work: Path, layouts, keep: Path | None):
             _row(f"{case}: otbcli_Mosaic", len(scene.orthos), scene.megapixels, gen, wall_o, cpu_o, rss_o, rmse_o,
                  float("nan"))
             print(f"    geoortho / otbcli_Mosaic: wall {wall / wall_o:.2f} x, CPU {cpu / cpu_o:.2f} x, "
-                  f"peak memory {rss / rss_o:.2f} x", flush=True)
+                  f"peak memory {rss / rss_o:.2f} x; mosaic only: wall {wall_1 / wall_o:.2f} x, "
+                  f"CPU {cpu_1 / cpu_o:.2f} x", flush=True)
             _unlink(o)
