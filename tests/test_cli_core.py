@@ -161,6 +161,36 @@ def test_the_boundary_turns_errors_into_one_line_and_an_exit_code(capsys):
     assert "Traceback" in err and "RuntimeWarning" in err and err.splitlines()[-1] == "geoortho: error: in.tif: bad"
 
 
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_an_error_raised_while_a_signal_unwinds_the_command_is_the_signal_s(capsys, signum):
+    """A signal raises its cancellation at any bytecode; what the unwinding raises then (a Condition.wait cut
+    between its release and re-acquire: "RuntimeError: release unlocked lock", as an adjust run once ended on
+    SIGINT) is the signal's outcome, not an internal error."""
+    import os
+    import signal
+    import threading
+
+    from geoortho.cli.boundary import run
+    from geoortho.errors import CancelledError
+
+    sig = getattr(signal, signum)
+
+    def invoke():
+        lock = threading.Lock()
+        try:
+            os.kill(os.getpid(), sig)
+            threading.Event().wait(5)  # the handler raises here
+        except CancelledError:
+            lock.release()  # what an interrupted re-acquire leaves: a release of an unlocked lock
+        return 0
+
+    assert run(invoke, debug=False) == 128 + sig
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [f"geoortho: error: {'interrupted' if signum == 'SIGINT' else 'cancelled'} "
+                                        f"by {signum} (temporaries removed)"], err
+    assert "internal error" not in err and "RuntimeError" not in err
+
+
 def test_warnings_of_a_successful_command_are_shown_after_it(capsys):
     import warnings
 

@@ -203,14 +203,18 @@ def c_stderr_held(enabled: bool):
 
 def run(invoke, *, debug: bool) -> int:
     """Run ``invoke()`` (returns an exit code) inside the boundary; returns the exit code."""
-    with signal_handlers(), held_messages(debug) as show:
+    with signal_handlers() as dog, held_messages(debug) as show:
         try:
             code = invoke()
         except SystemExit as exc:  # a command's own exit code (demo: 1 when a figure misses its mark)
             code = exc.code
         except BaseException as exc:  # noqa: BLE001 - this is the boundary
             temporaries.remove_live()
-            code, line = outcome(exc)
+            # once a signal fired, whatever unwinding from it raised is its outcome: raised at any bytecode, the
+            # cancellation can leave a lock half-released (threading's Condition.wait re-acquiring: "RuntimeError:
+            # release unlocked lock"), an error about the interruption, not a bug
+            fired = getattr(dog, "fired", None)
+            code, line = outcome(exc if fired is None or isinstance(exc, CancelledError) else CancelledError(fired))
             if debug:
                 show()
                 traceback.print_exception(exc, file=sys.stderr)
