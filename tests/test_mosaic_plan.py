@@ -187,3 +187,20 @@ def test_seam_band_by_dilation_or_on_a_box_is_the_distance_transforms(band_px):
         b = seams.label_boundaries(lab)
         ref = (edt32(~b) <= seams.band_threshold(band_px)) & (cov >= 2)
         assert np.array_equal(seams.seam_band(lab, cov, band_px), ref)
+
+
+def test_warped_plan_reads_on_threads_raise_no_warning(tmp_path):
+    """Orthos that need a warp onto the seam grid, read by the plan on two threads, again and again: rasterio's
+    silencing of its NotGeoreferencedWarning swaps process-wide filters, so two warps at once let the warning
+    escape (an error under this suite's filters); the warps take the lock."""
+    from geoortho.mosaic import MosaicConfig, engine
+
+    paths = [_ortho(tmp_path / f"{k}.tif", 500000.0 + 0.5 * 13 * k, 4000000.0 - 0.5 * 7 * k, (60, 70), k)
+             for k in range(6)]
+    config = MosaicConfig(threads=2)
+    with open_orthos(paths, resolution=1.25) as oset:  # not the orthos' 0.5 m: every read is a warp
+        assert not any(s.aligned for s in oset.sources)
+        grid = decimated(oset.grid, 1)
+        for _ in range(15):
+            layers = engine.read_layers(oset, grid, 1, config, [0, 1, 2])
+            assert len(layers) == 6 and all(ly.valid.any() for ly in layers)

@@ -71,9 +71,10 @@ _UNLOCKED = threading.local()
 
 @contextlib.contextmanager
 def reads_unlocked():
-    """This thread's reads of orthos without :data:`GDAL_IO`, for the plan's layers: they are read on a thread pool
-    before any of the mosaic's outputs is opened, so no block of theirs can be flushed meanwhile (and GDAL's own
-    read-write mutex guards a dataset that another caller writes). Other threads keep the lock."""
+    """This thread's aligned reads of orthos without :data:`GDAL_IO`, for the plan's layers: they are read on a
+    thread pool before any of the mosaic's outputs is opened, so no block of theirs can be flushed meanwhile (and
+    GDAL's own read-write mutex guards a dataset that another caller writes). Other threads keep the lock, and warps
+    keep it everywhere (:func:`_read_warped`)."""
     before = getattr(_UNLOCKED, "on", False)
     _UNLOCKED.on = True
     try:
@@ -311,7 +312,10 @@ def _read_warped(s: OrthoSource, window: GeoGrid, resampling):
     rows, cols = window.shape
     dst = np.zeros((s.count + 1, rows, cols), np.float32)
     try:
-        with _io_lock():
+        # always under the lock, even in reads_unlocked: rasterio silences its NotGeoreferencedWarning about the
+        # destination array by swapping the process-wide warning filters, and two warps at once restore each
+        # other's filters mid-call (the warning escaped, an error under the test suite's filters)
+        with GDAL_IO:
             _warp(s, window, dst, resampling)
     except rasterio.errors.RasterioError as exc:
         raise InputFileError(f"cannot warp onto the mosaic grid: {exc}", path=s.path) from None
