@@ -7,7 +7,7 @@ import rasterio
 from affine import Affine
 from rasterio.enums import Resampling
 
-from geoortho.mosaic import inputs
+from geoortho.mosaic import reads
 from geoortho.mosaic.inputs import decimated, open_orthos
 
 
@@ -39,9 +39,9 @@ def test_decimated_reads_are_the_average_warps_inside_the_footprint(tmp_path, fa
             r1 = -(-(s.row_off + s.rows) // factor)
             c1 = -(-(s.col_off + s.cols) // factor)
             got, ok = oset.read_decimated(s, r0, c0, r1 - r0, c1 - c0, factor)
-            warp, wok = inputs._read_warped(s, sg.window(r0, c0, r1 - r0, c1 - c0), Resampling.average)
+            warp, wok = reads._read_warped(s, sg.window(r0, c0, r1 - r0, c1 - c0), Resampling.average)
             # the block means by hand, from the full-resolution read
-            full, fok = inputs._read_aligned(s, r0 * factor, c0 * factor, (r1 - r0) * factor, (c1 - c0) * factor)
+            full, fok = reads._read_aligned(s, r0 * factor, c0 * factor, (r1 - r0) * factor, (c1 - c0) * factor)
             n = fok.reshape(r1 - r0, factor, c1 - c0, factor).sum(axis=(1, 3))
             tot = full.astype(np.float64).reshape(3, r1 - r0, factor, c1 - c0, factor).sum(axis=(2, 4))
             assert np.array_equal(ok, n > 0)
@@ -61,7 +61,7 @@ def test_decimated_reads_go_by_strips(tmp_path, monkeypatch):
     with open_orthos(paths) as oset:
         s = oset.sources[1]
         whole = oset.read_decimated(s, 8, 15, 28, 24, 2)
-        monkeypatch.setattr(inputs, "DECIMATE_STRIP_PIXELS", 100)  # strips of one decimated row
+        monkeypatch.setattr(reads, "DECIMATE_STRIP_PIXELS", 100)  # strips of one decimated row
         strips = oset.read_decimated(s, 8, 15, 28, 24, 2)
     assert np.array_equal(whole[0], strips[0]) and np.array_equal(whole[1], strips[1])
 
@@ -161,14 +161,14 @@ def test_plan_reads_are_unlocked_in_their_own_threads_only():
     seen = {}
 
     def other():
-        seen["other"] = inputs._io_lock() is inputs.GDAL_IO
+        seen["other"] = reads._io_lock() is reads.GDAL_IO
 
-    with inputs.reads_unlocked():
-        assert inputs._io_lock() is not inputs.GDAL_IO
+    with reads.reads_unlocked():
+        assert reads._io_lock() is not reads.GDAL_IO
         t = threading.Thread(target=other)
         t.start()
         t.join()
-    assert seen["other"] and inputs._io_lock() is inputs.GDAL_IO
+    assert seen["other"] and reads._io_lock() is reads.GDAL_IO
 
 
 @pytest.mark.parametrize("band_px", [1.0, 2.5, 3.0, 4.0, 5.0, 14.0])

@@ -43,8 +43,9 @@ from . import seams as _seams
 from . import visible as _visible
 from .arrays import labels_in, zero_invalid
 from .blend import BlendOptions, blend
-from .inputs import OrthoSet, decimated, reads_unlocked
+from .inputs import OrthoSet, decimated
 from .parallel import n_workers, ordered_map
+from .reads import reads_unlocked
 from .vector import labels_from_polygons
 from .viewangle import view_angle_deg
 
@@ -213,7 +214,7 @@ def read_layers(orthos: OrthoSet, seam_grid: GeoGrid, factor: int, config: Mosai
     angle, and a higher cost near the source's hidden area), the view-angle band, or the
     distance to the footprint's centre.
 
-    The sources are read on ``config.threads`` threads (:func:`~.inputs.reads_unlocked`: nothing of the mosaic's
+    The sources are read on ``config.threads`` threads (:func:`~.reads.reads_unlocked`: nothing of the mosaic's
     is open for writing yet), in order, at most two per thread in flight; the rest (sensor models, quality layers)
     runs in the calling thread.
     """

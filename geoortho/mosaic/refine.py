@@ -25,7 +25,7 @@ from . import seams as _seams
 from .arrays import labels_in
 from .distance import nearest_indices
 from .engine import read_patch
-from .inputs import GDAL_IO
+from .reads import GDAL_IO
 
 #: Passes of alpha-expansion moves over a block's labels. The coarse seams are already a local minimum, and the
 #: corridor is a few pixels wide: one pass moves them to the full-resolution optimum but for a few pixels (a second

@@ -31,7 +31,8 @@ from rasterio.windows import Window
 
 from ..errors import ConfigError, InputFileError
 from ..grid import GeoGrid
-from .inputs import GDAL_IO, OrthoSource
+from .inputs import OrthoSource
+from .reads import GDAL_IO
 
 #: The ortho tag naming its quality file (relative to the ortho's folder).
 TAG = "GEOORTHO_QUALITY"
@@ -62,7 +63,7 @@ def unseen_code(index_nodata: int) -> int:
 class QualitySource:
     """One ortho's quality file, placed on the mosaic grid as its ortho is: an
     :class:`~geoortho.mosaic.inputs.OrthoSource` of its own (the same per-thread, least-recently-used handles), read
-    under the run's GDAL lock (:data:`geoortho.mosaic.inputs.GDAL_IO`) as the orthos are."""
+    under the run's GDAL lock (:data:`geoortho.mosaic.reads.GDAL_IO`) as the orthos are."""
 
     def __init__(self, path: str, ortho):
         try:

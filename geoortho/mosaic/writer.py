@@ -23,7 +23,7 @@ from rasterio.windows import Window
 from ..atomic import atomic_output, scratch
 from . import engine
 from .engine import render_tiles
-from .inputs import GDAL_IO
+from .reads import GDAL_IO
 from .parallel import ordered_map
 from .visible import mark_unseen, unseen_code, unseen_summary
 
