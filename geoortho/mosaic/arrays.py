@@ -51,3 +51,13 @@ def labels_in(labels: np.ndarray) -> list[int]:
         return [int(i) for i in np.unique(labels) if i >= 0]
     counts = np.bincount(labels.ravel() + 1, minlength=1)
     return np.flatnonzero(counts[1:]).tolist()
+
+
+def grown_box(mask: np.ndarray, pad: int, step: int = 1):
+    """Slices of the bounding box of a 2-D ``mask``'s True pixels grown by ``pad`` on every side, each start rounded
+    down to a multiple of ``step``, within the array; None when no pixel is True."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not rows.size:
+        return None
+    return tuple(slice(max(0, int(i[0]) - pad) // step * step, min(n, int(i[-1]) + 1 + pad))
+                 for i, n in ((rows, mask.shape[0]), (cols, mask.shape[1])))

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from ..errors import ConfigError
-from .arrays import labels_in, zero_invalid
+from .arrays import grown_box, labels_in, zero_invalid
 from .distance import edt32, nearest_indices
 
 MODES = ("none", "feather", "multiband")
@@ -225,16 +225,6 @@ def _seam_pixels(labels):
     return seam
 
 
-def _box(need, reach: int, step: int, shape):
-    """Slices of the bounding box of ``need`` grown by ``reach``, its start on a multiple of ``step``, within
-    ``shape``; None when nothing is needed."""
-    rows, cols = np.flatnonzero(need.any(axis=1)), np.flatnonzero(need.any(axis=0))
-    if not rows.size:
-        return None
-    return tuple(slice(max(0, int(i[0]) - reach) // step * step, min(n, int(i[-1]) + 1 + reach))
-                 for i, n in ((rows, shape[0]), (cols, shape[1])))
-
-
 def _multiband(images, labels, present, out, options, core=None):
     """Multiband blending near the seams.
 
@@ -254,7 +244,7 @@ def _multiband(images, labels, present, out, options, core=None):
         kept = np.zeros(labels.shape, bool)
         kept[core] = True
         need &= kept
-    box = _box(need, 4 * 2 ** int(options.levels), 2 ** int(options.levels), labels.shape)
+    box = grown_box(need, 4 * 2 ** int(options.levels), 2 ** int(options.levels))
     if box is None:  # seams only where no kept pixel is near them
         return out
     mosaic_valid = labels >= 0

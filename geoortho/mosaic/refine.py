@@ -22,7 +22,7 @@ import rasterio
 from rasterio.windows import Window
 
 from . import seams as _seams
-from .arrays import labels_in
+from .arrays import grown_box, labels_in
 from .distance import nearest_indices
 from .engine import read_patch
 from .reads import GDAL_IO
@@ -172,8 +172,8 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
     if not band.any():
         return labels[out]
     # the cut reads the corridor's pixels and their neighbours only: features and graphs on its bounding box
-    (a0, a1), (b0, b1) = (_span(band.any(axis=k), CROP_PX) for k in (1, 0))
-    box = (slice(a0, a1), slice(b0, b1))
+    box = grown_box(band, CROP_PX, 2)
+    (a0, a1), (b0, b1) = ((b.start, b.stop) for b in box)
     sub = [ly for ly in (_cropped(ly, a0, b0, a1, b1) for ly in layers) if ly is not None]
     _seams.compute_features(sub, scale=plan_.feature_scale)
     for ly in sub:
@@ -189,12 +189,6 @@ def refine_block(orthos, plan_, config, block) -> np.ndarray:
 #: border differs at an array's edge), so the features there are those of the whole block. Even, so that the crop
 #: keeps the block's 2 x 2 cells for :func:`corridor_cut`'s coarse step.
 CROP_PX = 4
-
-
-def _span(any_: np.ndarray, pad: int) -> tuple[int, int]:
-    """``(start, stop)`` of the true entries of a 1-D mask grown by ``pad``, the start even, within the mask."""
-    idx = np.flatnonzero(any_)
-    return max(0, int(idx[0]) - pad) // 2 * 2, min(any_.size, int(idx[-1]) + 1 + pad)
 
 
 def _cropped(ly: _seams.Layer, a0: int, b0: int, a1: int, b1: int):

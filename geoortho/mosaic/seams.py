@@ -28,7 +28,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import filters  # scipy.ndimage's values, without importing SciPy
-from .arrays import zero_invalid
+from .arrays import grown_box, zero_invalid
 from .distance import edt32, edt64, nearest_indices
 from .expansion import FeatureStack, _mean_abs, cut, edge_costs  # noqa: F401 (the cut's API, here)
 
@@ -163,11 +163,9 @@ def seam_band(labels: np.ndarray, coverage: np.ndarray, band_px: float) -> np.nd
     The distances are computed on the seams' bounding box grown by ``band_px`` (every seam pixel is in it, so its
     distances within ``band_px`` are the whole array's; nothing outside it is that near a seam)."""
     b = label_boundaries(labels)
-    rows, cols = np.flatnonzero(b.any(axis=1)), np.flatnonzero(b.any(axis=0))
-    if not rows.size:
+    box = grown_box(b, int(math.ceil(band_px)) + 1)
+    if box is None:
         return b
-    g = int(math.ceil(band_px)) + 1
-    box = (slice(max(0, rows[0] - g), rows[-1] + 1 + g), slice(max(0, cols[0] - g), cols[-1] + 1 + g))
     out = np.zeros(labels.shape, bool)
     if band_px <= DILATED_BAND_PX:
         near = _dilated(b[box], band_px)
