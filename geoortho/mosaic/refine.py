@@ -50,7 +50,8 @@ class LabelRaster:
 
     #: The temporary raster's codec: ZSTD at level 1 writes labels six times faster than DEFLATE (and reads them a
     #: third faster), smaller still; DEFLATE where GDAL was built without ZSTD.
-    CODECS = (dict(compress="zstd", zstd_level=1), dict(compress="deflate"))
+    CODEC = dict(compress="zstd", zstd_level=1)
+    FALLBACK_CODEC = dict(compress="deflate")
 
     def __init__(self, path: str, grid):
         self.path = path
@@ -58,13 +59,10 @@ class LabelRaster:
         profile = dict(driver="GTiff", width=grid.width, height=grid.height, count=1,
                        crs=rasterio.crs.CRS.from_wkt(grid.crs.to_wkt()), transform=grid.transform, dtype="uint16",
                        tiled=True, blockxsize=256, blockysize=256, BIGTIFF="IF_SAFER")
-        for k, codec in enumerate(self.CODECS):
-            try:
-                self._w = rasterio.open(path, "w", **profile, **codec)
-                break
-            except rasterio.errors.RasterioIOError:
-                if k == len(self.CODECS) - 1:
-                    raise
+        try:
+            self._w = rasterio.open(path, "w", **profile, **self.CODEC)
+        except rasterio.errors.RasterioError:  # no ZSTD in this GDAL (any other failure fails again below)
+            self._w = rasterio.open(path, "w", **profile, **self.FALLBACK_CODEC)
         self._local = threading.local()
         self._readers = []
         self._lock = threading.Lock()
@@ -222,21 +220,14 @@ def corridor_cut(labels, layers, hag, band, weights, half_width_px: float) -> np
     """
     if half_width_px < HALVED_FROM_PX or min(labels.shape) < 8:
         return _seams.cut(labels, layers, hag, band, weights, cycles=REFINE_CYCLES)
-    import dataclasses
-
-    coarse = [_seams._half_layer(ly) for ly in layers]
-    cshape = (-(-labels.shape[0] // 2), -(-labels.shape[1] // 2))
+    coarse, clab, chag, cw = _seams.halved(labels, layers, hag, weights)
     # a coarse pixel moves only when its four pixels may (the margin stays fixed)
-    pb = np.zeros((2 * cshape[0], 2 * cshape[1]), bool)
+    pb = np.zeros((2 * clab.shape[0], 2 * clab.shape[1]), bool)
     pb[:labels.shape[0], :labels.shape[1]] = band
     cband = pb[0::2, 0::2] & pb[0::2, 1::2] & pb[1::2, 0::2] & pb[1::2, 1::2]
-    clab = _seams.valid_or(labels[::2, ::2], coarse, lambda: _seams.initial_labels(coarse, cshape))
     if cband.any():
-        chag = None if hag is None else _seams._half_max(hag)
-        cw = dataclasses.replace(weights, nadir=2 * weights.nadir)
         clab = _seams.cut(clab, coarse, chag, cband, cw, cycles=REFINE_CYCLES)
-    up = clab.take(np.arange(labels.shape[0]) // 2, axis=0).take(np.arange(labels.shape[1]) // 2, axis=1)
-    moved = np.where(band, _seams.valid_or(up, layers, labels), labels)
+    moved = np.where(band, _seams.valid_or(_seams.doubled(clab, labels.shape), layers, labels), labels)
     narrow = band & _seams.seam_band(moved, _seams.coverage_count(layers, labels.shape), NARROW_PX)
     if not narrow.any():
         return moved

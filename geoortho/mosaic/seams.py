@@ -321,6 +321,24 @@ def valid_or(labels, layers, fallback):
     return np.where(ok, labels, fallback() if callable(fallback) else fallback).astype(np.int32)
 
 
+def halved(labels, layers, hag, weights):
+    """The cut's problem on a grid twice as coarse: ``(layers, labels, hag, weights)`` there (2 x 2 means of the
+    features and nadir costs, valid where all four pixels are; the labels' even pixels, the most-nadir valid layer
+    where that one is not; the heights' 2 x 2 maxima; the nadir weight doubled)."""
+    import dataclasses
+
+    coarse = [_half_layer(ly) for ly in layers]
+    cshape = (-(-labels.shape[0] // 2), -(-labels.shape[1] // 2))
+    clab = valid_or(labels[::2, ::2], coarse, lambda: initial_labels(coarse, cshape))
+    chag = None if hag is None else _half_max(hag)
+    return coarse, clab, chag, dataclasses.replace(weights, nadir=2 * weights.nadir)
+
+
+def doubled(labels: np.ndarray, shape) -> np.ndarray:
+    """Labels of a grid twice as coarse on the full grid of ``shape`` (each pixel its 2 x 2 cell's)."""
+    return labels.take(np.arange(shape[0]) // 2, axis=0).take(np.arange(shape[1]) // 2, axis=1)
+
+
 def optimize_labels(labels: np.ndarray, layers: list[Layer], *, hag: np.ndarray | None = None,
                     band_px: float = 32.0, weights: SeamWeights = SeamWeights(), cycles: int = 2,
                     max_band_pixels: int = 40_000, refine_px: float = 3.0) -> np.ndarray:
@@ -350,17 +368,10 @@ def optimize_labels(labels: np.ndarray, layers: list[Layer], *, hag: np.ndarray 
         return labels
     if band.sum() > max_band_pixels and min(labels.shape) >= 64 and band_px >= 4 * refine_px:
         # banded multi-resolution cut: solve on a grid twice as coarse, then refine in a narrow band
-        coarse = [_half_layer(ly) for ly in layers]
-        cshape = (-(-labels.shape[0] // 2), -(-labels.shape[1] // 2))
-        clab = valid_or(labels[::2, ::2], coarse, initial_labels(coarse, cshape))
-        chag = None if hag is None else _half_max(hag)
-        import dataclasses
-
-        cw = dataclasses.replace(weights, nadir=2 * weights.nadir)
+        coarse, clab, chag, cw = halved(labels, layers, hag, weights)
         clab = optimize_labels(clab, coarse, hag=chag, band_px=band_px / 2, weights=cw, cycles=cycles,
                                max_band_pixels=max_band_pixels, refine_px=refine_px)
-        up = clab[np.arange(labels.shape[0])[:, None] // 2, np.arange(labels.shape[1])[None, :] // 2]
-        labels = valid_or(up, layers, labels)
+        labels = valid_or(doubled(clab, labels.shape), layers, labels)
         band = seam_band(labels, coverage, refine_px)
         if not band.any():
             return labels
