@@ -107,6 +107,9 @@ MOSAIC_CASES = {
     "ortho_garbage": (lambda c: _mosaic(c, orthos=[c.b / "o0.tif", c.write("g.tif", GARBAGE)]), ("g.tif",)),
     "ortho_truncated": (lambda c: _mosaic(c, orthos=[c.b / "o0.tif", c.write(
         "t.tif", (c.b / "o1.tif").read_bytes()[:2000])]), ("t.tif",)),
+    "ortho_pixels_truncated": (lambda c: _mosaic(c, orthos=[c.b / "o0.tif", c.write(
+        "t2.tif", (c.b / "o1.tif").read_bytes()[:len((c.b / "o1.tif").read_bytes()) // 2])]),
+        ("t2.tif", "cannot read pixels", "IReadBlock failed")),
     "ortho_without_crs": (lambda c: _mosaic(c, orthos=[c.b / "o0.tif", c.b / "nocrs.tif"]), ("nocrs.tif", "crs")),
     "band_counts_differ": (lambda c: _mosaic(c, orthos=[c.b / "o0.tif", c.b / "o_1band.tif"]),
                            ("o_1band.tif", "bands")),

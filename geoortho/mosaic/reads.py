@@ -97,7 +97,7 @@ def _read_aligned(s: OrthoSource, row_off, col_off, rows, cols):
             block = ds.read(window=win, out_dtype=np.float32)
             mask = ds.dataset_mask(window=win)
     except rasterio.errors.RasterioError as exc:
-        raise InputFileError(f"cannot read pixels: {exc}", path=s.path) from None
+        raise InputFileError(f"cannot read pixels: {_reason(exc)}", path=s.path) from None
     ok = mask > 0
     if not np.issubdtype(np.dtype(s.meta.get("dtype", "float32")), np.integer):  # integers are finite
         ok &= np.all(np.isfinite(block), axis=0)
@@ -122,7 +122,7 @@ def _read_warped(s: OrthoSource, window: GeoGrid, resampling):
         with GDAL_IO:
             _warp(s, window, dst, resampling)
     except rasterio.errors.RasterioError as exc:
-        raise InputFileError(f"cannot warp onto the mosaic grid: {exc}", path=s.path) from None
+        raise InputFileError(f"cannot warp onto the mosaic grid: {_reason(exc)}", path=s.path) from None
     valid = dst[-1] > 0
     data = dst[:-1]
     valid &= np.all(np.isfinite(data), axis=0)
@@ -140,3 +140,13 @@ def _warp(s: OrthoSource, window: GeoGrid, dst, resampling):
         resampling=resampling,
         init_dest_nodata=True,
     )
+
+
+def _reason(exc: BaseException) -> str:
+    """rasterio's error text, with GDAL's own reason where rasterio only says "See previous exception" (a read of a
+    truncated file: "IReadBlock failed at X offset 1, Y offset 0: TIFFReadEncodedTile() failed")."""
+    text = " ".join(str(exc).split())
+    cause = exc.__cause__ or exc.__context__
+    if "previous exception" in text and cause is not None:
+        return f"{text.split('.')[0]}: {' '.join(str(cause).split())}"
+    return text
